@@ -10,6 +10,7 @@
 mod atomic;
 mod read;
 mod write;
+pub mod workspace;
 
 #[cfg(feature = "polars")]
 pub mod polars;
@@ -18,6 +19,7 @@ use std::path::PathBuf;
 
 pub use atomic::{write_atomic, write_atomic_with};
 pub use read::{TableReader, list_parts, read_batches, read_records, row_count};
+pub use workspace::{Manifest, Workspace};
 pub use write::{TableWriter, WriteOptions, WriteSummary};
 
 /// Errors of table I/O. Every variant names the file it concerns.

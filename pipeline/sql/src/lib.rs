@@ -1,1 +1,126 @@
-//! grasp-sql
+//! SQL over grasp workspaces, with DataFusion.
+//!
+//! [`session`] builds the one kind of `SessionContext` the project uses: grasp's scalar UDFs
+//! registered ([`udf`]), and, with [`register_workspace`], every committed table of a workspace
+//! as `<stage>.<table>` plus a `<table>` view over all stages that wrote that table, and the
+//! lineage table `runs`. [`query`] runs read-only SQL: statements other than queries are refused.
+
+pub mod udf;
+
+use std::sync::Arc;
+
+use arrow::record_batch::RecordBatch;
+use datafusion::catalog::MemorySchemaProvider;
+use datafusion::datasource::file_format::parquet::ParquetFormat;
+use datafusion::datasource::listing::{ListingOptions, ListingTable, ListingTableConfig, ListingTableUrl};
+use datafusion::error::DataFusionError;
+use datafusion::execution::context::SQLOptions;
+use datafusion::prelude::{SessionConfig, SessionContext};
+use grasp_io::Workspace;
+use grasp_schema::Table;
+
+/// Errors of the SQL layer.
+#[derive(Debug, thiserror::Error)]
+pub enum SqlError {
+    #[error(
+        "grasp sql is read-only: only queries (SELECT, WITH, VALUES, EXPLAIN, SHOW, DESCRIBE) are allowed, got: {0}"
+    )]
+    ReadOnly(String),
+    #[error(transparent)]
+    DataFusion(#[from] DataFusionError),
+    #[error("reading workspace: {0}")]
+    Workspace(#[from] grasp_io::IoError),
+}
+
+/// A DataFusion session with grasp's UDFs registered.
+pub fn session() -> SessionContext {
+    let config = SessionConfig::new()
+        .with_information_schema(true)
+        .with_default_catalog_and_schema("grasp", "public");
+    let ctx = SessionContext::new_with_config(config);
+    udf::register(&ctx);
+    ctx
+}
+
+fn listing_options() -> ListingOptions {
+    ListingOptions::new(Arc::new(ParquetFormat::default())).with_file_extension(".parquet")
+}
+
+async fn register_listing(
+    ctx: &SessionContext,
+    name: datafusion::common::TableReference,
+    table: &str,
+    dirs: &[std::path::PathBuf],
+) -> Result<(), SqlError> {
+    let urls = dirs
+        .iter()
+        .map(|d| {
+            let mut s = d.display().to_string();
+            if !s.ends_with('/') {
+                s.push('/');
+            }
+            ListingTableUrl::parse(s)
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let mut config = ListingTableConfig::new_with_multi_paths(urls).with_listing_options(listing_options());
+    config = match Table::from_name(table) {
+        Some(t) => config.with_schema(t.schema()),
+        None => config.infer_schema(&ctx.state()).await?,
+    };
+    ctx.register_table(name, Arc::new(ListingTable::try_new(config)?))?;
+    Ok(())
+}
+
+/// Registers every committed table of `workspace`: `<output>.<table>` for each stage output,
+/// `<table>` over every output that has it, and `runs` (lineage). Returns the names registered.
+pub async fn register_workspace(ctx: &SessionContext, workspace: &Workspace) -> Result<Vec<String>, SqlError> {
+    let catalog = ctx.catalog("grasp").expect("default catalog");
+    let mut names = Vec::new();
+    let mut by_table: std::collections::BTreeMap<String, Vec<std::path::PathBuf>> = Default::default();
+    for (output, table, dir) in workspace.committed_tables()? {
+        if catalog.schema(&output).is_none() {
+            catalog.register_schema(&output, Arc::new(MemorySchemaProvider::new()))?;
+        }
+        register_listing(
+            ctx,
+            datafusion::common::TableReference::partial(output.as_str(), table.as_str()),
+            &table,
+            std::slice::from_ref(&dir),
+        )
+        .await?;
+        names.push(format!("{output}.{table}"));
+        by_table.entry(table).or_default().push(dir);
+    }
+    let runs = workspace.runs_dir();
+    if runs.is_dir() {
+        by_table.entry("runs".into()).or_default().push(runs);
+    }
+    for (table, dirs) in by_table {
+        register_listing(ctx, datafusion::common::TableReference::bare(table.as_str()), &table, &dirs).await?;
+        names.push(table);
+    }
+    names.sort();
+    Ok(names)
+}
+
+/// The options of every query grasp runs for a user: no DDL, no DML, no statements.
+pub fn read_only() -> SQLOptions {
+    SQLOptions::new()
+        .with_allow_ddl(false)
+        .with_allow_dml(false)
+        .with_allow_statements(false)
+}
+
+/// Runs one read-only query and collects its result.
+pub async fn query(ctx: &SessionContext, sql: &str) -> Result<Vec<RecordBatch>, SqlError> {
+    let df = ctx.sql_with_options(sql, read_only()).await.map_err(|e| {
+        let msg = e.strip_backtrace();
+        if msg.contains("not supported:") || msg.contains("COPY not supported") {
+            let head = sql.split_whitespace().take(3).collect::<Vec<_>>().join(" ");
+            SqlError::ReadOnly(head)
+        } else {
+            SqlError::DataFusion(e)
+        }
+    })?;
+    Ok(df.collect().await?)
+}
