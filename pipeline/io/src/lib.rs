@@ -9,8 +9,8 @@
 
 mod atomic;
 mod read;
-mod write;
 pub mod workspace;
+mod write;
 
 #[cfg(feature = "polars")]
 pub mod polars;
@@ -55,7 +55,11 @@ pub enum IoError {
 }
 
 impl IoError {
-    pub(crate) fn io(op: &'static str, path: impl Into<PathBuf>) -> impl FnOnce(std::io::Error) -> IoError {
+    /// Maps an `std::io::Error` of operation `op` on `path`.
+    pub fn io(
+        op: &'static str,
+        path: impl Into<PathBuf>,
+    ) -> impl FnOnce(std::io::Error) -> IoError {
         let path = path.into();
         move |source| IoError::Io { op, path, source }
     }

@@ -146,15 +146,22 @@ fn describe(batch: &RecordBatch) -> String {
 fn export_import(
     field: &Field,
     array: &ArrayRef,
-) -> Result<(polars_arrow::datatypes::Field, polars_arrow::array::ArrayRef), PolarsInteropError> {
+) -> Result<
+    (
+        polars_arrow::datatypes::Field,
+        polars_arrow::array::ArrayRef,
+    ),
+    PolarsInteropError,
+> {
     let column = || field.name().clone();
     // The schema carries the field's name, nullability and metadata; the array holds new
     // references to the batch's buffers (no copy, except a re-based validity bitmap for a sliced
     // array whose bitmap is offset differently from its data).
-    let c_schema = FFI_ArrowSchema::try_from(field).map_err(|source| PolarsInteropError::Export {
-        column: column(),
-        source,
-    })?;
+    let c_schema =
+        FFI_ArrowSchema::try_from(field).map_err(|source| PolarsInteropError::Export {
+            column: column(),
+            source,
+        })?;
     let c_array = FFI_ArrowArray::new(&array.to_data());
 
     // SAFETY: `FFI_ArrowSchema` and polars' `ArrowSchema` are both the C Data Interface's
@@ -198,7 +205,6 @@ mod tests {
 
     use arrow::array::{AsArray as _, BinaryArray, Float64Array};
     use arrow::datatypes::{DataType, Float64Type, Schema};
-    use polars_arrow::array::Array as _;
     use grasp_schema::{GraspRecord, Image, SceneRecord, SimEnv, TrialDetails, encode_depth_m};
 
     use super::*;
@@ -224,7 +230,11 @@ mod tests {
             fy: Some(501.0),
             cx: Some(1.5),
             cy: Some(1.0),
-            world_from_camera: with_optional.then(|| (0..16).map(|k| f64::from(k) + f64::from(i) * 100.0).collect()),
+            world_from_camera: with_optional.then(|| {
+                (0..16)
+                    .map(|k| f64::from(k) + f64::from(i) * 100.0)
+                    .collect()
+            }),
             source_path: format!("gen/{i}"),
             sim: with_optional.then(|| SimEnv {
                 gravity_mps2: 1.62,
@@ -277,25 +287,59 @@ mod tests {
 
         let df = to_polars(&batches).unwrap();
         assert_eq!(df.height(), 5);
-        let names: Vec<&str> = df.get_column_names().into_iter().map(|n| n.as_str()).collect();
-        let expected: Vec<&str> = Table::Grasps.schema().fields().iter().map(|f| f.name().as_str()).collect();
+        let names: Vec<&str> = df
+            .get_column_names()
+            .into_iter()
+            .map(|n| n.as_str())
+            .collect();
+        let schema = Table::Grasps.schema();
+        let expected: Vec<&str> = schema.fields().iter().map(|f| f.name().as_str()).collect();
         assert_eq!(names, expected);
         assert_eq!(df.column("x_px").unwrap().f64().unwrap().chunks().len(), 2);
 
         for (i, r) in records.iter().enumerate() {
-            assert_eq!(df.column("scene_id").unwrap().str().unwrap().get(i), Some(r.scene_id.as_str()));
-            assert_eq!(df.column("grasp_index").unwrap().u32().unwrap().get(i), Some(r.grasp_index));
-            assert_eq!(df.column("x_px").unwrap().f64().unwrap().get(i), Some(r.x_px));
-            assert_eq!(df.column("theta_rad").unwrap().f64().unwrap().get(i), Some(r.theta_rad));
-            assert_eq!(df.column("success").unwrap().bool().unwrap().get(i), Some(r.success));
+            assert_eq!(
+                df.column("scene_id").unwrap().str().unwrap().get(i),
+                Some(r.scene_id.as_str())
+            );
+            assert_eq!(
+                df.column("grasp_index").unwrap().u32().unwrap().get(i),
+                Some(r.grasp_index)
+            );
+            assert_eq!(
+                df.column("x_px").unwrap().f64().unwrap().get(i),
+                Some(r.x_px)
+            );
+            assert_eq!(
+                df.column("theta_rad").unwrap().f64().unwrap().get(i),
+                Some(r.theta_rad)
+            );
+            assert_eq!(
+                df.column("success").unwrap().bool().unwrap().get(i),
+                Some(r.success)
+            );
             assert_eq!(df.column("score").unwrap().f64().unwrap().get(i), r.score);
-            assert_eq!(df.column("trial").unwrap().is_null().get(i), Some(r.trial.is_none()));
+            assert_eq!(
+                df.column("trial").unwrap().is_null().get(i),
+                Some(r.trial.is_none())
+            );
         }
         let trial = df.column("trial").unwrap().struct_().unwrap();
-        assert_eq!(trial.field_by_name("steps").unwrap().u32().unwrap().get(0), Some(240));
-        assert_eq!(trial.field_by_name("seed").unwrap().u64().unwrap().get(0), Some(42));
         assert_eq!(
-            trial.field_by_name("contact_right").unwrap().bool().unwrap().get(0),
+            trial.field_by_name("steps").unwrap().u32().unwrap().get(0),
+            Some(240)
+        );
+        assert_eq!(
+            trial.field_by_name("seed").unwrap().u64().unwrap().get(0),
+            Some(42)
+        );
+        assert_eq!(
+            trial
+                .field_by_name("contact_right")
+                .unwrap()
+                .bool()
+                .unwrap()
+                .get(0),
             Some(false)
         );
     }
@@ -320,8 +364,14 @@ mod tests {
         let pose = df.column("world_from_camera").unwrap().array().unwrap();
         let sim = df.column("sim").unwrap().struct_().unwrap();
         for (i, r) in records.iter().enumerate() {
-            assert_eq!(df.column("scene_id").unwrap().str().unwrap().get(i), Some(r.scene_id.as_str()));
-            assert_eq!(df.column("width_px").unwrap().u32().unwrap().get(i), Some(r.width_px));
+            assert_eq!(
+                df.column("scene_id").unwrap().str().unwrap().get(i),
+                Some(r.scene_id.as_str())
+            );
+            assert_eq!(
+                df.column("width_px").unwrap().u32().unwrap().get(i),
+                Some(r.width_px)
+            );
             assert_eq!(rgb_bytes.binary().unwrap().get(i), r.rgb.bytes.as_deref());
             assert_eq!(rgb_path.str().unwrap().get(i), r.rgb.path.as_deref());
             assert_eq!(mask.is_null().get(i), Some(r.mask.is_none()));
@@ -329,26 +379,46 @@ mod tests {
                 mask_bytes.binary().unwrap().get(i),
                 r.mask.as_ref().and_then(|m| m.bytes.as_deref())
             );
-            assert_eq!(df.column("depth_m").unwrap().binary().unwrap().get(i), r.depth_m.as_deref());
+            assert_eq!(
+                df.column("depth_m").unwrap().binary().unwrap().get(i),
+                r.depth_m.as_deref()
+            );
             assert_eq!(df.column("fx").unwrap().f64().unwrap().get(i), r.fx);
             let got_pose: Option<Vec<f64>> = pose
                 .get_as_series(i)
                 .map(|s| s.f64().unwrap().into_no_null_iter().collect());
             assert_eq!(got_pose, r.world_from_camera);
-            assert_eq!(df.column("sim").unwrap().is_null().get(i), Some(r.sim.is_none()));
             assert_eq!(
-                sim.field_by_name("rock_count").unwrap().u32().unwrap().get(i),
+                df.column("sim").unwrap().is_null().get(i),
+                Some(r.sim.is_none())
+            );
+            assert_eq!(
+                sim.field_by_name("rock_count")
+                    .unwrap()
+                    .u32()
+                    .unwrap()
+                    .get(i),
                 r.sim.as_ref().map(|s| s.rock_count)
             );
             assert_eq!(
                 sim.field_by_name("terrain").unwrap().str().unwrap().get(i),
                 r.sim.as_ref().map(|s| s.terrain.as_str())
             );
-            assert_eq!(df.column("augment_of").unwrap().is_null().get(i), Some(true));
+            assert_eq!(
+                df.column("augment_of").unwrap().is_null().get(i),
+                Some(true)
+            );
         }
         // The depth bytes decode as the schema says.
-        let depth = df.column("depth_m").unwrap().binary().unwrap().get(0).unwrap();
-        let decoded = grasp_schema::decode_depth_m(depth, records[0].width_px, records[0].height_px).unwrap();
+        let depth = df
+            .column("depth_m")
+            .unwrap()
+            .binary()
+            .unwrap()
+            .get(0)
+            .unwrap();
+        let decoded =
+            grasp_schema::decode_depth_m(depth, records[0].width_px, records[0].height_px).unwrap();
         assert_eq!(decoded[1], 0.75);
     }
 
@@ -366,13 +436,22 @@ mod tests {
         let df = to_polars(&batches).unwrap();
 
         // Primitive column: polars' values are the arrow buffer itself.
-        let fx: &Float64Array = batch.column_by_name("fx").unwrap().as_primitive::<Float64Type>();
+        let fx: &Float64Array = batch
+            .column_by_name("fx")
+            .unwrap()
+            .as_primitive::<Float64Type>();
         let pl_fx = df.column("fx").unwrap().f64().unwrap();
         assert_eq!(pl_fx.chunks().len(), 1);
-        assert_eq!(pl_fx.downcast_iter().next().unwrap().values().as_ptr(), fx.values().as_ptr());
+        assert_eq!(
+            pl_fx.downcast_iter().next().unwrap().values().as_ptr(),
+            fx.values().as_ptr()
+        );
 
         // Fixed-size list: the child values buffer is shared.
-        let pose = batch.column_by_name("world_from_camera").unwrap().as_fixed_size_list();
+        let pose = batch
+            .column_by_name("world_from_camera")
+            .unwrap()
+            .as_fixed_size_list();
         let pose_values = pose.values().as_primitive::<Float64Type>();
         let pl_pose = df.column("world_from_camera").unwrap().array().unwrap();
         let pl_values = pl_pose
@@ -394,14 +473,26 @@ mod tests {
         // Also inside a struct (the PNG bytes).
         let rgb = batch.column_by_name("rgb").unwrap().as_struct();
         let rgb_bytes: &BinaryArray = rgb.column_by_name("bytes").unwrap().as_binary::<i32>();
-        let pl_rgb = df.column("rgb").unwrap().struct_().unwrap().field_by_name("bytes").unwrap();
-        assert_eq!(pl_rgb.binary().unwrap().get(2).unwrap().as_ptr(), rgb_bytes.value(2).as_ptr());
+        let pl_rgb = df
+            .column("rgb")
+            .unwrap()
+            .struct_()
+            .unwrap()
+            .field_by_name("bytes")
+            .unwrap();
+        assert_eq!(
+            pl_rgb.binary().unwrap().get(2).unwrap().as_ptr(),
+            rgb_bytes.value(2).as_ptr()
+        );
 
         // The buffers outlive the batches: polars holds arrow's references through the C
         // interface's release callback.
         let expected = records[2].depth_m.clone();
         drop(batches);
-        assert_eq!(df.column("depth_m").unwrap().binary().unwrap().get(2), expected.as_deref());
+        assert_eq!(
+            df.column("depth_m").unwrap().binary().unwrap().get(2),
+            expected.as_deref()
+        );
     }
 
     #[test]
@@ -415,7 +506,10 @@ mod tests {
             .finish()
             .unwrap();
         let df = read_table_polars(&path, Table::Grasps).unwrap();
-        assert_eq!((df.height(), df.width()), (0, Table::Grasps.schema().fields().len()));
+        assert_eq!(
+            (df.height(), df.width()),
+            (0, Table::Grasps.schema().fields().len())
+        );
 
         let a = RecordBatch::try_new(
             Arc::new(Schema::new(vec![Field::new("x", DataType::Float64, false)])),
@@ -428,9 +522,18 @@ mod tests {
         )
         .unwrap();
         let err = to_polars(&[a, b]).unwrap_err();
-        assert!(matches!(err, PolarsInteropError::SchemaMismatch { batch: 1, .. }), "{err}");
+        assert!(
+            matches!(err, PolarsInteropError::SchemaMismatch { batch: 1, .. }),
+            "{err}"
+        );
 
         let missing = read_table_polars(&dir.path().join("nope"), Table::Grasps).unwrap_err();
-        assert!(matches!(missing, PolarsInteropError::Io(IoError::MissingTable { .. })), "{missing}");
+        assert!(
+            matches!(
+                missing,
+                PolarsInteropError::Io(IoError::MissingTable { .. })
+            ),
+            "{missing}"
+        );
     }
 }

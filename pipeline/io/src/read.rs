@@ -13,7 +13,9 @@ use crate::IoError;
 /// of a writer that is running or crashed) are ignored.
 pub fn list_parts(dir: &Path) -> Result<Vec<PathBuf>, IoError> {
     if !dir.is_dir() {
-        return Err(IoError::MissingTable { path: dir.to_owned() });
+        return Err(IoError::MissingTable {
+            path: dir.to_owned(),
+        });
     }
     let mut parts = Vec::new();
     for entry in fs::read_dir(dir).map_err(IoError::io("listing", dir))? {
@@ -28,18 +30,25 @@ pub fn list_parts(dir: &Path) -> Result<Vec<PathBuf>, IoError> {
     Ok(parts)
 }
 
-fn open_part(path: &Path, table: Table, batch_size: usize) -> Result<ParquetRecordBatchReader, IoError> {
+fn open_part(
+    path: &Path,
+    table: Table,
+    batch_size: usize,
+) -> Result<ParquetRecordBatchReader, IoError> {
     let file = File::open(path).map_err(IoError::io("opening", path))?;
-    let builder = ParquetRecordBatchReaderBuilder::try_new(file).map_err(|source| IoError::Parquet {
-        path: path.to_owned(),
-        source,
-    })?;
+    let builder =
+        ParquetRecordBatchReaderBuilder::try_new(file).map_err(|source| IoError::Parquet {
+            path: path.to_owned(),
+            source,
+        })?;
     grasp_schema::validate_schema(table, builder.schema()).map_err(|source| IoError::Schema {
         path: path.to_owned(),
         source,
     })?;
     if let Some(kv) = builder.metadata().file_metadata().key_value_metadata()
-        && let Some(v) = kv.iter().find(|kv| kv.key == grasp_schema::META_SCHEMA_VERSION)
+        && let Some(v) = kv
+            .iter()
+            .find(|kv| kv.key == grasp_schema::META_SCHEMA_VERSION)
         && v.value.as_deref() != Some(grasp_schema::SCHEMA_VERSION.to_string().as_str())
     {
         return Err(IoError::Schema {
@@ -69,7 +78,9 @@ pub struct TableReader {
 
 impl std::fmt::Debug for TableReader {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("TableReader").field("table", &self.table).finish_non_exhaustive()
+        f.debug_struct("TableReader")
+            .field("table", &self.table)
+            .finish_non_exhaustive()
     }
 }
 
@@ -93,12 +104,12 @@ impl Iterator for TableReader {
             if let Some((path, reader)) = &mut self.current {
                 match reader.next() {
                     Some(Ok(batch)) => {
-                        return Some(grasp_schema::with_table_schema(self.table, &batch).map_err(|source| {
-                            IoError::Schema {
+                        return Some(grasp_schema::with_table_schema(self.table, &batch).map_err(
+                            |source| IoError::Schema {
                                 path: path.clone(),
                                 source,
-                            }
-                        }));
+                            },
+                        ));
                     }
                     Some(Err(source)) => {
                         return Some(Err(IoError::Arrow {
@@ -128,10 +139,12 @@ pub fn read_records<R: Record>(dir: &Path) -> Result<Vec<R>, IoError> {
     let mut out = Vec::new();
     for batch in TableReader::open(dir, R::TABLE, 1024)? {
         let batch = batch?;
-        out.extend(grasp_schema::from_batch::<R>(&batch).map_err(|source| IoError::Schema {
-            path: dir.to_owned(),
-            source,
-        })?);
+        out.extend(
+            grasp_schema::from_batch::<R>(&batch).map_err(|source| IoError::Schema {
+                path: dir.to_owned(),
+                source,
+            })?,
+        );
     }
     Ok(out)
 }
@@ -141,10 +154,11 @@ pub fn row_count(dir: &Path) -> Result<u64, IoError> {
     let mut rows = 0u64;
     for path in list_parts(dir)? {
         let file = File::open(&path).map_err(IoError::io("opening", &path))?;
-        let builder = ParquetRecordBatchReaderBuilder::try_new(file).map_err(|source| IoError::Parquet {
-            path: path.clone(),
-            source,
-        })?;
+        let builder =
+            ParquetRecordBatchReaderBuilder::try_new(file).map_err(|source| IoError::Parquet {
+                path: path.clone(),
+                source,
+            })?;
         rows += builder.metadata().file_metadata().num_rows() as u64;
     }
     Ok(rows)

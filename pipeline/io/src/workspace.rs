@@ -47,6 +47,12 @@ pub struct Manifest {
     pub files: Vec<String>,
     /// Commit time, microseconds since the Unix epoch.
     pub committed_at_us: i64,
+    /// Version of the engine (and so of the stage code) that wrote it.
+    #[serde(default)]
+    pub engine_version: String,
+    /// Digest of the external source files the stage read (paths, sizes, times), if any.
+    #[serde(default)]
+    pub source_digest: Option<String>,
 }
 
 /// A pipeline workspace folder.
@@ -97,11 +103,13 @@ impl Workspace {
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
             Err(e) => return Err(IoError::io("reading", &path)(e)),
         };
-        serde_json::from_str(&text).map(Some).map_err(|e| IoError::Io {
-            op: "parsing manifest",
-            path,
-            source: std::io::Error::new(std::io::ErrorKind::InvalidData, e),
-        })
+        serde_json::from_str(&text)
+            .map(Some)
+            .map_err(|e| IoError::Io {
+                op: "parsing manifest",
+                path,
+                source: std::io::Error::new(std::io::ErrorKind::InvalidData, e),
+            })
     }
 
     /// Commits a manifest (the atomic step that publishes a version).
@@ -141,7 +149,11 @@ impl Workspace {
         let mut out = Vec::new();
         for (name, m) in self.outputs()? {
             for table in m.tables.keys() {
-                out.push((name.clone(), table.clone(), self.table_dir(&name, &m, table)));
+                out.push((
+                    name.clone(),
+                    table.clone(),
+                    self.table_dir(&name, &m, table),
+                ));
             }
         }
         Ok(out)

@@ -74,7 +74,11 @@ impl std::fmt::Debug for TableWriter {
 
 impl TableWriter {
     /// Starts writing `table` into folder `dir` (created if missing).
-    pub fn create(dir: impl Into<PathBuf>, table: Table, options: WriteOptions) -> Result<Self, IoError> {
+    pub fn create(
+        dir: impl Into<PathBuf>,
+        table: Table,
+        options: WriteOptions,
+    ) -> Result<Self, IoError> {
         let dir = dir.into();
         fs::create_dir_all(&dir).map_err(IoError::io("creating folder", &dir))?;
         let level = ZstdLevel::try_new(options.zstd_level).map_err(|source| IoError::Parquet {
@@ -113,9 +117,11 @@ impl TableWriter {
 
     /// Appends a batch, validated against the table's schema.
     pub fn write(&mut self, batch: &RecordBatch) -> Result<(), IoError> {
-        let batch = grasp_schema::with_table_schema(self.table, batch).map_err(|source| IoError::Schema {
-            path: self.dir.clone(),
-            source,
+        let batch = grasp_schema::with_table_schema(self.table, batch).map_err(|source| {
+            IoError::Schema {
+                path: self.dir.clone(),
+                source,
+            }
         })?;
         if batch.num_rows() == 0 {
             return Ok(());
@@ -124,10 +130,12 @@ impl TableWriter {
             self.open_part()?;
         }
         let part = self.open.as_mut().expect("open part");
-        part.writer.write(&batch).map_err(|source| IoError::Parquet {
-            path: part.path.clone(),
-            source,
-        })?;
+        part.writer
+            .write(&batch)
+            .map_err(|source| IoError::Parquet {
+                path: part.path.clone(),
+                source,
+            })?;
         self.summary.rows += batch.num_rows() as u64;
         if part.writer.bytes_written() + part.writer.in_progress_size() >= self.options.part_bytes {
             self.close_part()?;
@@ -157,16 +165,21 @@ impl TableWriter {
 
     fn open_part(&mut self) -> Result<(), IoError> {
         let index = self.summary.parts.len();
-        let path = self
-            .dir
-            .join(format!("{}part-{index:05}.parquet", self.options.part_prefix));
+        let path = self.dir.join(format!(
+            "{}part-{index:05}.parquet",
+            self.options.part_prefix
+        ));
         let tmp = temp_path_for(&path);
         let file = File::create(&tmp).map_err(IoError::io("creating", &tmp))?;
-        let writer = ArrowWriter::try_new(BufWriter::new(file), self.table.schema(), Some(self.props.clone()))
-            .map_err(|source| IoError::Parquet {
-                path: path.clone(),
-                source,
-            })?;
+        let writer = ArrowWriter::try_new(
+            BufWriter::new(file),
+            self.table.schema(),
+            Some(self.props.clone()),
+        )
+        .map_err(|source| IoError::Parquet {
+            path: path.clone(),
+            source,
+        })?;
         self.open = Some(OpenPart { writer, tmp, path });
         Ok(())
     }

@@ -52,10 +52,17 @@ fn ten_thousand_scenes_stream_under_one_gib() {
     }
     let summary = w.finish().unwrap();
     assert_eq!(summary.rows, u64::from(SCENES));
-    assert!(summary.parts.len() >= 2, "1.2 GB should span several 512 MiB parts");
+    assert!(
+        summary.parts.len() >= 2,
+        "1.2 GB should span several 512 MiB parts"
+    );
     assert_eq!(row_count(dir.path()).unwrap(), u64::from(SCENES));
     if let Some(peak) = peak_rss_bytes() {
         assert!(peak < 1 << 30, "peak RSS {} MiB", peak >> 20);
-        eprintln!("peak RSS {} MiB for {} MB written", peak >> 20, (u64::from(SCENES) * PAYLOAD as u64) >> 20);
+        eprintln!(
+            "peak RSS {} MiB for {} MB written",
+            peak >> 20,
+            (u64::from(SCENES) * PAYLOAD as u64) >> 20
+        );
     }
 }

@@ -60,7 +60,12 @@ fn scene(i: u32, payload: usize) -> SceneRecord {
 fn grasps_round_trip_in_order() {
     let dir = tempfile::tempdir().unwrap();
     let rows: Vec<_> = (0..1000).map(grasp).collect();
-    let mut w = TableWriter::create(dir.path().join("grasps"), Table::Grasps, WriteOptions::default()).unwrap();
+    let mut w = TableWriter::create(
+        dir.path().join("grasps"),
+        Table::Grasps,
+        WriteOptions::default(),
+    )
+    .unwrap();
     for chunk in rows.chunks(128) {
         w.write_records(chunk).unwrap();
     }
@@ -93,7 +98,12 @@ fn parts_rotate_and_metadata_carries_the_version() {
     let file = fs::File::open(&summary.parts[0]).unwrap();
     let reader = parquet::file::serialized_reader::SerializedFileReader::new(file).unwrap();
     use parquet::file::reader::FileReader;
-    let kv = reader.metadata().file_metadata().key_value_metadata().unwrap().clone();
+    let kv = reader
+        .metadata()
+        .file_metadata()
+        .key_value_metadata()
+        .unwrap()
+        .clone();
     let get = |k: &str| kv.iter().find(|e| e.key == k).and_then(|e| e.value.clone());
     assert_eq!(get("grasp.schema_version").as_deref(), Some("1"));
     assert_eq!(get("grasp.table").as_deref(), Some("scenes"));
@@ -114,7 +124,8 @@ fn empty_table_has_a_schema_on_disk() {
 fn abandoned_writer_leaves_nothing_that_looks_complete() {
     let dir = tempfile::tempdir().unwrap();
     {
-        let mut w = TableWriter::create(dir.path(), Table::Grasps, WriteOptions::default()).unwrap();
+        let mut w =
+            TableWriter::create(dir.path(), Table::Grasps, WriteOptions::default()).unwrap();
         w.write_records(&[grasp(1)]).unwrap();
         // Dropped without finish(): a crash or an error upstream.
     }
@@ -130,7 +141,11 @@ fn wrong_table_names_the_file_and_column() {
     let mut w = TableWriter::create(dir.path(), Table::Grasps, WriteOptions::default()).unwrap();
     w.write_records(&[grasp(1)]).unwrap();
     let part = w.finish().unwrap().parts.remove(0);
-    let err = TableReader::open(dir.path(), Table::Scenes, 10).unwrap().next().unwrap().unwrap_err();
+    let err = TableReader::open(dir.path(), Table::Scenes, 10)
+        .unwrap()
+        .next()
+        .unwrap()
+        .unwrap_err();
     let msg = err.to_string();
     assert!(msg.contains(&part.display().to_string()), "{msg}");
     assert!(msg.contains("column `source` is missing"), "{msg}");
@@ -140,12 +155,24 @@ fn wrong_table_names_the_file_and_column() {
 fn corrupt_part_is_an_error_naming_it() {
     let dir = tempfile::tempdir().unwrap();
     fs::write(dir.path().join("part-00000.parquet"), b"not parquet at all").unwrap();
-    let err = TableReader::open(dir.path(), Table::Grasps, 10).unwrap().next().unwrap().unwrap_err();
+    let err = TableReader::open(dir.path(), Table::Grasps, 10)
+        .unwrap()
+        .next()
+        .unwrap()
+        .unwrap_err();
     assert!(err.to_string().contains("part-00000.parquet"), "{err}");
 }
 
 #[test]
 fn missing_table_folder_is_named() {
-    let err = TableReader::open(std::path::Path::new("/nonexistent/grasps"), Table::Grasps, 10).unwrap_err();
-    assert_eq!(err.to_string(), "table folder /nonexistent/grasps does not exist");
+    let err = TableReader::open(
+        std::path::Path::new("/nonexistent/grasps"),
+        Table::Grasps,
+        10,
+    )
+    .unwrap_err();
+    assert_eq!(
+        err.to_string(),
+        "table folder /nonexistent/grasps does not exist"
+    );
 }

@@ -1,0 +1,133 @@
+//! Stage kinds: the trait a stage implements, its type-erased form, and the registry.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use serde::{Serialize, de::DeserializeOwned};
+use serde_json::Value;
+
+use crate::{StageContext, StageError};
+
+/// A kind of stage (`simulate`, `ingest`, `train`, …).
+///
+/// `Params` is the typed, validated form of the stage's `params:`; it should use
+/// `#[serde(deny_unknown_fields)]` and document every field with its default.
+pub trait StageKind: Send + Sync + 'static {
+    type Params: DeserializeOwned + Serialize + schemars::JsonSchema + Send + Sync;
+
+    /// The `kind:` name in pipeline files.
+    const KIND: &'static str;
+
+    /// Bump when the kind's output for the same params changes: it is part of the fingerprint.
+    const VERSION: u32 = 1;
+
+    /// One line for `grasp run --help` and the JSON Schema.
+    fn describe(&self) -> &'static str;
+
+    /// Whether `grasp run --shard I/N` may split this stage over N processes.
+    fn shardable(&self) -> bool {
+        false
+    }
+
+    /// Checks beyond what the types say (ranges, combinations). `inputs` are the input stages'
+    /// kinds, by name.
+    fn validate(&self, _params: &Self::Params, _inputs: &BTreeMap<String, String>) -> Result<(), String> {
+        Ok(())
+    }
+
+    /// External files the stage reads (datasets, meshes), resolved against `base_dir`; their
+    /// sizes and times enter the fingerprint.
+    fn source_paths(&self, _params: &Self::Params, _base_dir: &Path) -> Vec<PathBuf> {
+        Vec::new()
+    }
+
+    /// Does the work, writing tables with `ctx.writer(..)` and files with `ctx.out_path(..)`.
+    fn run(&self, params: &Self::Params, ctx: &StageContext) -> Result<(), StageError>;
+}
+
+/// A stage kind with its params as JSON: what the engine holds.
+pub trait DynStage: Send + Sync {
+    fn kind(&self) -> &'static str;
+    fn version(&self) -> u32;
+    fn describe(&self) -> &'static str;
+    fn shardable(&self) -> bool;
+    /// JSON Schema of the params.
+    fn params_schema(&self) -> Value;
+    /// Validates params and returns their canonical form (defaults filled in).
+    fn validate_params(&self, params: &Value, inputs: &BTreeMap<String, String>) -> Result<Value, String>;
+    fn source_paths(&self, params: &Value, base_dir: &Path) -> Vec<PathBuf>;
+    fn run(&self, params: &Value, ctx: &StageContext) -> Result<(), StageError>;
+}
+
+struct Erased<K>(K);
+
+impl<K: StageKind> DynStage for Erased<K> {
+    fn kind(&self) -> &'static str {
+        K::KIND
+    }
+    fn version(&self) -> u32 {
+        K::VERSION
+    }
+    fn describe(&self) -> &'static str {
+        self.0.describe()
+    }
+    fn shardable(&self) -> bool {
+        self.0.shardable()
+    }
+    fn params_schema(&self) -> Value {
+        serde_json::to_value(schemars::schema_for!(K::Params)).expect("schema is JSON")
+    }
+    fn validate_params(&self, params: &Value, inputs: &BTreeMap<String, String>) -> Result<Value, String> {
+        let typed: K::Params = serde_json::from_value(params.clone()).map_err(|e| e.to_string())?;
+        self.0.validate(&typed, inputs)?;
+        serde_json::to_value(&typed).map_err(|e| e.to_string())
+    }
+    fn source_paths(&self, params: &Value, base_dir: &Path) -> Vec<PathBuf> {
+        serde_json::from_value::<K::Params>(params.clone())
+            .map(|p| self.0.source_paths(&p, base_dir))
+            .unwrap_or_default()
+    }
+    fn run(&self, params: &Value, ctx: &StageContext) -> Result<(), StageError> {
+        let typed: K::Params =
+            serde_json::from_value(params.clone()).map_err(|e| StageError::msg(format!("params: {e}")))?;
+        self.0.run(&typed, ctx)
+    }
+}
+
+/// The stage kinds a binary offers.
+#[derive(Clone, Default)]
+pub struct Registry {
+    kinds: BTreeMap<&'static str, Arc<dyn DynStage>>,
+}
+
+impl std::fmt::Debug for Registry {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_list().entries(self.kinds.keys()).finish()
+    }
+}
+
+impl Registry {
+    pub fn new() -> Registry {
+        Registry::default()
+    }
+
+    /// Adds a kind. Panics on a duplicate name (a programming error).
+    pub fn register<K: StageKind>(&mut self, kind: K) -> &mut Self {
+        let old = self.kinds.insert(K::KIND, Arc::new(Erased(kind)));
+        assert!(old.is_none(), "stage kind `{}` registered twice", K::KIND);
+        self
+    }
+
+    pub fn get(&self, name: &str) -> Option<Arc<dyn DynStage>> {
+        self.kinds.get(name).cloned()
+    }
+
+    pub fn names(&self) -> Vec<&'static str> {
+        self.kinds.keys().copied().collect()
+    }
+
+    pub fn kinds(&self) -> impl Iterator<Item = &Arc<dyn DynStage>> {
+        self.kinds.values()
+    }
+}
