@@ -47,7 +47,9 @@ fn scene(i: u32, full: bool) -> Scene {
     let (w, h) = (4 + i, 3);
     let n = (w * h) as usize;
     let rgb: Vec<u8> = (0..n * 3).map(|k| (k * 7 + i as usize) as u8).collect();
-    let mask: Vec<u8> = (0..n).map(|k| if k % 3 == 0 { 255 } else { 0 }).collect();
+    let mask: Vec<u8> = (0..n)
+        .map(|k| if k.is_multiple_of(3) { 255 } else { 0 })
+        .collect();
     // Dyadic values, so that sums are exact in float32, float64 and JSON; one invalid (NaN → 0).
     let depth: Vec<f32> = (0..n)
         .map(|k| {
@@ -107,7 +109,7 @@ fn grasp(scene_id: &str, i: u32) -> GraspRecord {
         width_px: 2.5,
         jaw_px: 1.0,
         theta_rad: -0.25 * f64::from(i),
-        success: i % 2 == 0,
+        success: i.is_multiple_of(2),
         label_source: if i == 0 { "sim_trial" } else { "dataset" }.to_owned(),
         score: (i != 1).then_some(0.75),
         trial: (i == 0).then_some(TrialDetails {

@@ -115,3 +115,39 @@ impl SpecFile {
         None
     }
 }
+
+/// The JSON Schema of pipeline files for the kinds of `registry`: the raw spec, with each
+/// stage's `params` constrained by its kind's params schema (`if kind == K then params: …`).
+/// Committed as `schemas/pipeline.schema.json` so editors can validate pipelines.
+pub fn pipeline_json_schema(registry: &crate::Registry) -> serde_json::Value {
+    use serde_json::{Value, json};
+    let mut root = serde_json::to_value(schemars::schema_for!(PipelineSpec)).expect("schema is JSON");
+    let mut all_of = Vec::new();
+    let mut defs = root.get("$defs").cloned().unwrap_or_else(|| json!({}));
+    for kind in registry.kinds() {
+        let mut params = kind.params_schema();
+        // Lift the params schema's own definitions to the root, where `$ref`s point.
+        if let Some(Value::Object(pdefs)) = params.as_object_mut().and_then(|o| o.remove("$defs")) {
+            for (name, def) in pdefs {
+                if let Some(existing) = defs.get(&name) {
+                    assert_eq!(existing, &def, "two kinds define `{name}` differently");
+                }
+                defs[&name] = def;
+            }
+        }
+        if let Some(o) = params.as_object_mut() {
+            o.remove("$schema");
+        }
+        all_of.push(json!({
+            "if": { "properties": { "kind": { "const": kind.kind() } } },
+            "then": { "properties": { "params": params } },
+        }));
+    }
+    root["$defs"] = defs;
+    let kinds: Vec<&str> = registry.names();
+    if let Some(stage) = root.pointer_mut("/$defs/StageSpec") {
+        stage["allOf"] = Value::Array(all_of);
+        stage["properties"]["kind"]["enum"] = json!(kinds);
+    }
+    root
+}

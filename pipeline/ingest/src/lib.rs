@@ -46,6 +46,7 @@ pub mod jacquard;
 mod raster;
 pub mod rect;
 pub mod split;
+pub mod stage;
 mod walk;
 
 pub use error::IngestError;

@@ -258,7 +258,7 @@ mod tests {
             width_px: 30.0,
             jaw_px: 8.0,
             theta_rad: -0.25 * f64::from(i),
-            success: i % 2 == 0,
+            success: i.is_multiple_of(2),
             label_source: if i == 0 { "sim_trial" } else { "dataset" }.into(),
             score: (i != 1).then_some(0.75),
             trial: (i == 0).then_some(TrialDetails {
@@ -290,7 +290,7 @@ mod tests {
         let names: Vec<&str> = df
             .get_column_names()
             .into_iter()
-            .map(|n| n.as_str())
+            .map(polars::prelude::PlSmallStr::as_str)
             .collect();
         let schema = Table::Grasps.schema();
         let expected: Vec<&str> = schema.fields().iter().map(|f| f.name().as_str()).collect();

@@ -34,6 +34,7 @@ fn open_part(
     path: &Path,
     table: Table,
     batch_size: usize,
+    columns: Option<&[String]>,
 ) -> Result<ParquetRecordBatchReader, IoError> {
     let file = File::open(path).map_err(IoError::io("opening", path))?;
     let builder =
@@ -59,6 +60,16 @@ fn open_part(
             },
         });
     }
+    let builder = match columns {
+        Some(cols) => {
+            let mask = parquet::arrow::ProjectionMask::columns(
+                builder.parquet_schema(),
+                cols.iter().map(String::as_str),
+            );
+            builder.with_projection(mask)
+        }
+        None => builder,
+    };
     builder
         .with_batch_size(batch_size)
         .build()
@@ -74,6 +85,7 @@ pub struct TableReader {
     batch_size: usize,
     parts: std::vec::IntoIter<PathBuf>,
     current: Option<(PathBuf, ParquetRecordBatchReader)>,
+    columns: Option<Vec<String>>,
 }
 
 impl std::fmt::Debug for TableReader {
@@ -92,7 +104,21 @@ impl TableReader {
             batch_size: batch_size.max(1),
             parts: list_parts(dir)?.into_iter(),
             current: None,
+            columns: None,
         })
+    }
+
+    /// Opens a table folder reading only `columns` (each file's schema is still validated
+    /// whole). Batches then hold just those columns, in file order.
+    pub fn open_columns(
+        dir: &Path,
+        table: Table,
+        batch_size: usize,
+        columns: &[&str],
+    ) -> Result<Self, IoError> {
+        let mut r = TableReader::open(dir, table, batch_size)?;
+        r.columns = Some(columns.iter().map(|c| (*c).to_owned()).collect());
+        Ok(r)
     }
 }
 
@@ -103,6 +129,7 @@ impl Iterator for TableReader {
         loop {
             if let Some((path, reader)) = &mut self.current {
                 match reader.next() {
+                    Some(Ok(batch)) if self.columns.is_some() => return Some(Ok(batch)),
                     Some(Ok(batch)) => {
                         return Some(grasp_schema::with_table_schema(self.table, &batch).map_err(
                             |source| IoError::Schema {
@@ -121,7 +148,7 @@ impl Iterator for TableReader {
                 }
             }
             let path = self.parts.next()?;
-            match open_part(&path, self.table, self.batch_size) {
+            match open_part(&path, self.table, self.batch_size, self.columns.as_deref()) {
                 Ok(reader) => self.current = Some((path, reader)),
                 Err(e) => return Some(Err(e)),
             }

@@ -1,0 +1,85 @@
+//! `grasp bench`: benchmarks whose last line is the headline figure, `<name>: <value> <unit>`.
+//! Build with `--release` before quoting a figure.
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+
+#[derive(Debug, clap::Args)]
+pub struct BenchArgs {
+    #[command(subcommand)]
+    pub what: BenchWhat,
+}
+
+#[derive(Debug, clap::Subcommand)]
+pub enum BenchWhat {
+    /// Exact rotated-rectangle IoU, pairs per second on one thread (reference: Shapely 2
+    /// vectorised, `../shared/anchors/bench_iou.py`); also the GG-CNN raster IoU.
+    Iou {
+        /// Pairs for the exact IoU.
+        #[arg(long, default_value_t = 1_000_000)]
+        pairs: usize,
+        /// Pairs for the raster IoU.
+        #[arg(long, default_value_t = 10_000)]
+        raster_pairs: usize,
+        /// Timed repetitions; the median is reported.
+        #[arg(long, default_value_t = 5)]
+        repeats: usize,
+    },
+    /// Jacquard views ingested per second on all cores (1024×1024 RGB, two float TIFFs, mask,
+    /// grasps), with peak RSS.
+    Ingest {
+        /// A Jacquard root (default: the sample data's Jacquard folder).
+        #[arg(long)]
+        root: Option<PathBuf>,
+        #[arg(long, default_value_t = 5)]
+        repeats: usize,
+    },
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+pub(crate) fn peak_rss_mib() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    line.split_whitespace().nth(1)?.parse::<u64>().ok().map(|kb| kb / 1024)
+}
+
+pub fn bench(args: &BenchArgs) -> Result<()> {
+    let mut out = std::io::stdout().lock();
+    match &args.what {
+        BenchWhat::Iou { pairs, raster_pairs, repeats } => {
+            let exact_pairs = grasp_geom::bench_pairs(*pairs, 42);
+            let raster = grasp_geom::bench_pairs(*raster_pairs, 43);
+            let mut exact_rates = Vec::new();
+            let mut raster_rates = Vec::new();
+            let mut checksum = 0.0;
+            for _ in 0..(*repeats).max(1) {
+                let t = Instant::now();
+                let s: f64 = exact_pairs.iter().map(|(a, b)| grasp_geom::iou_exact(a, b)).sum();
+                exact_rates.push(exact_pairs.len() as f64 / t.elapsed().as_secs_f64());
+                checksum = std::hint::black_box(s);
+                let t = Instant::now();
+                let r: f64 = raster.iter().map(|(a, b)| grasp_geom::iou_raster(a, b, None)).sum();
+                raster_rates.push(raster.len() as f64 / t.elapsed().as_secs_f64());
+                std::hint::black_box(r);
+            }
+            writeln!(out, "mean exact IoU over {} pairs: {:.5}", exact_pairs.len(), checksum / exact_pairs.len() as f64)?;
+            writeln!(out, "iou_raster: {:.0} pairs per s", median(raster_rates))?;
+            writeln!(out, "iou_exact: {:.0} pairs per s", median(exact_rates))?;
+        }
+        BenchWhat::Ingest { root, repeats } => {
+            let root = root.clone().unwrap_or_else(|| crate::sample_data_dir().join("jacquard/Jacquard_Samples/Samples"));
+            let threads = rayon::current_num_threads();
+            let r = grasp_ingest::bench_jacquard(&root, *repeats).with_context(|| format!("ingesting {}", root.display()))?;
+            writeln!(out, "{} views in {:.2} s on {threads} threads; peak RSS {} MiB", r.views, r.seconds, peak_rss_mib().unwrap_or(0))?;
+            writeln!(out, "ingest: {:.1} views per s", r.views_per_s())?;
+        }
+    }
+    Ok(())
+}

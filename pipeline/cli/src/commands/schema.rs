@@ -1,0 +1,80 @@
+//! `grasp schema`: print the table schemas, or write/check the committed `schemas/` folder.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use grasp_schema::Table;
+
+#[derive(Debug, clap::Args)]
+pub struct SchemaArgs {
+    /// Only this table (scenes, grasps, predictions, metrics, runs, splits).
+    pub table: Option<String>,
+    /// Write every generated file (`<table>.json`, `README.md`, `pipeline.schema.json`) into DIR.
+    #[arg(long, value_name = "DIR", conflicts_with = "check")]
+    pub write: Option<PathBuf>,
+    /// Fail if DIR differs from what the code generates (what CI runs).
+    #[arg(long, value_name = "DIR")]
+    pub check: Option<PathBuf>,
+}
+
+/// Every generated file of the `schemas/` folder: (file name, contents).
+pub fn generated_files() -> Vec<(String, String)> {
+    let mut files: Vec<(String, String)> =
+        Table::ALL.iter().map(|t| (format!("{}.json", t.name()), grasp_schema::schema_json(*t))).collect();
+    files.push(("README.md".into(), grasp_schema::readme_markdown()));
+    let mut pipeline =
+        serde_json::to_string_pretty(&grasp_engine::spec::pipeline_json_schema(&crate::kinds::registry())).expect("json");
+    pipeline.push('\n');
+    files.push(("pipeline.schema.json".into(), pipeline));
+    files
+}
+
+/// The generated files that differ from those in `dir`.
+pub fn stale_files(dir: &Path) -> Vec<String> {
+    generated_files()
+        .into_iter()
+        .filter(|(name, text)| std::fs::read_to_string(dir.join(name)).ok().as_deref() != Some(text.as_str()))
+        .map(|(name, _)| name)
+        .collect()
+}
+
+pub fn schema(args: &SchemaArgs) -> Result<()> {
+    if let Some(dir) = &args.write {
+        for (name, text) in generated_files() {
+            grasp_io::write_atomic(&dir.join(&name), text.as_bytes())?;
+        }
+        tracing::info!("wrote {}", dir.display());
+        return Ok(());
+    }
+    if let Some(dir) = &args.check {
+        let stale = stale_files(dir);
+        if !stale.is_empty() {
+            bail!(
+                "{} is out of date ({}): run `grasp schema --write {}`",
+                dir.display(),
+                stale.join(", "),
+                dir.display()
+            );
+        }
+        return Ok(());
+    }
+    let mut out = std::io::stdout().lock();
+    match &args.table {
+        Some(name) => {
+            let t = Table::from_name(name).with_context(|| {
+                format!(
+                    "unknown table `{name}` (tables: {})",
+                    Table::ALL.iter().map(|t| t.name()).collect::<Vec<_>>().join(", ")
+                )
+            })?;
+            out.write_all(grasp_schema::schema_json(t).as_bytes())?;
+        }
+        None => {
+            for t in Table::ALL {
+                out.write_all(grasp_schema::schema_json(t).as_bytes())?;
+            }
+        }
+    }
+    Ok(())
+}
