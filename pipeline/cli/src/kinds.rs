@@ -5,6 +5,7 @@ use grasp_engine::Registry;
 /// Every user-facing stage kind.
 pub fn registry() -> Registry {
     let mut r = Registry::new();
-    r.register(grasp_ingest::stage::IngestStage).register(grasp_ingest::stage::SplitStage);
+    r.register(grasp_ingest::stage::IngestStage)
+        .register(grasp_ingest::stage::SplitStage);
     r
 }

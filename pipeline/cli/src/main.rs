@@ -13,7 +13,12 @@ use clap::{Parser, Subcommand};
 /// grasp: simulate planetary grasp scenes, ingest public grasp datasets, train and evaluate grasp
 /// detectors, all as declarative pipelines over Parquet tables of one grasp schema.
 #[derive(Debug, Parser)]
-#[command(name = "grasp", version, propagate_version = true, max_term_width = 100)]
+#[command(
+    name = "grasp",
+    version,
+    propagate_version = true,
+    max_term_width = 100
+)]
 struct Cli {
     /// Quieter: no progress bars, warnings and errors only in the log.
     #[arg(short, long, global = true)]
@@ -43,7 +48,8 @@ enum Command {
 fn init_logging(quiet: bool) {
     use tracing_subscriber::EnvFilter;
     let default = if quiet { "warn" } else { "info" };
-    let filter = EnvFilter::try_from_env(env_vars::GRASP_LOG).unwrap_or_else(|_| EnvFilter::new(default));
+    let filter =
+        EnvFilter::try_from_env(env_vars::GRASP_LOG).unwrap_or_else(|_| EnvFilter::new(default));
     let ansi = std::io::stderr().is_terminal() && std::env::var_os(env_vars::NO_COLOR).is_none();
     tracing_subscriber::fmt()
         .with_env_filter(filter)
@@ -70,7 +76,10 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             // A closed pipe (`grasp sql … | head`) is not an error.
-            if e.chain().any(|c| c.downcast_ref::<std::io::Error>().is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)) {
+            if e.chain().any(|c| {
+                c.downcast_ref::<std::io::Error>()
+                    .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+            }) {
                 return ExitCode::SUCCESS;
             }
             eprintln!("error: {e:#}");
@@ -82,5 +91,6 @@ fn main() -> ExitCode {
 /// The repository's sample-data folder: `$GRASP_SAMPLE_DATA`, else `../shared/data` beside the
 /// current folder.
 pub(crate) fn sample_data_dir() -> PathBuf {
-    std::env::var_os(env_vars::GRASP_SAMPLE_DATA).map_or_else(|| PathBuf::from("../shared/data"), PathBuf::from)
+    std::env::var_os(env_vars::GRASP_SAMPLE_DATA)
+        .map_or_else(|| PathBuf::from("../shared/data"), PathBuf::from)
 }

@@ -19,9 +19,17 @@ pub struct Shard {
 impl Shard {
     /// Parses `I/N` with 0 ≤ I < N.
     pub fn parse(s: &str) -> Result<Shard, String> {
-        let (i, n) = s.split_once('/').ok_or_else(|| format!("shard `{s}`: expected I/N, e.g. 0/4"))?;
-        let index: usize = i.trim().parse().map_err(|_| format!("shard `{s}`: I is not a number"))?;
-        let count: usize = n.trim().parse().map_err(|_| format!("shard `{s}`: N is not a number"))?;
+        let (i, n) = s
+            .split_once('/')
+            .ok_or_else(|| format!("shard `{s}`: expected I/N, e.g. 0/4"))?;
+        let index: usize = i
+            .trim()
+            .parse()
+            .map_err(|_| format!("shard `{s}`: I is not a number"))?;
+        let count: usize = n
+            .trim()
+            .parse()
+            .map_err(|_| format!("shard `{s}`: N is not a number"))?;
         if count == 0 || index >= count {
             return Err(format!("shard `{s}`: need 0 ≤ I < N"));
         }
@@ -63,7 +71,10 @@ pub struct InputOutput {
 impl InputOutput {
     /// The folder of one of its tables, if it has it.
     pub fn table_dir(&self, table: &str) -> Option<PathBuf> {
-        self.manifest.tables.contains_key(table).then(|| self.dir.join(table))
+        self.manifest
+            .tables
+            .contains_key(table)
+            .then(|| self.dir.join(table))
     }
 }
 
@@ -96,12 +107,19 @@ impl std::fmt::Debug for StageContext {
 impl StageContext {
     /// Resolves a path from the pipeline file against its folder.
     pub fn resolve(&self, path: &Path) -> PathBuf {
-        if path.is_absolute() { path.to_owned() } else { self.base_dir.join(path) }
+        if path.is_absolute() {
+            path.to_owned()
+        } else {
+            self.base_dir.join(path)
+        }
     }
 
     /// The folders of `table` in every input that has it, in input order.
     pub fn input_tables(&self, table: Table) -> Vec<PathBuf> {
-        self.inputs.iter().filter_map(|i| i.table_dir(table.name())).collect()
+        self.inputs
+            .iter()
+            .filter_map(|i| i.table_dir(table.name()))
+            .collect()
     }
 
     /// The input named `stage`.

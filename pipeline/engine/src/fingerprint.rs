@@ -4,7 +4,7 @@ use std::path::Path;
 
 use serde_json::Value;
 
-/// JSON with object keys sorted at every level, whatever serde_json's map order is, so that
+/// JSON with object keys sorted at every level, whatever `serde_json`'s map order is, so that
 /// fingerprints do not depend on the order keys were written in.
 pub fn canonical_json(v: &Value) -> String {
     let mut out = String::new();
@@ -86,7 +86,12 @@ fn walk(root: &Path, path: &Path, out: &mut Vec<String>) {
             .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
             .map_or(0, |d| d.as_nanos());
         let rel = path.strip_prefix(root).unwrap_or(path);
-        out.push(format!("{}\t{}\t{}\t{mtime}", root.display(), rel.display(), meta.len()));
+        out.push(format!(
+            "{}\t{}\t{}\t{mtime}",
+            root.display(),
+            rel.display(),
+            meta.len()
+        ));
     }
 }
 
@@ -101,6 +106,9 @@ mod tests {
         let b: Value = serde_json::from_str(r#"{"a": {"x": "s", "y": [1, 2]}, "b": 1}"#).unwrap();
         assert_eq!(canonical_json(&a), r#"{"a":{"x":"s","y":[1,2]},"b":1}"#);
         assert_eq!(fingerprint_of(&a), fingerprint_of(&b));
-        assert_ne!(fingerprint_of(&a), fingerprint_of(&json!({"b": 2, "a": {"y": [1, 2], "x": "s"}})));
+        assert_ne!(
+            fingerprint_of(&a),
+            fingerprint_of(&json!({"b": 2, "a": {"y": [1, 2], "x": "s"}}))
+        );
     }
 }

@@ -32,7 +32,11 @@ pub trait StageKind: Send + Sync + 'static {
 
     /// Checks beyond what the types say (ranges, combinations). `inputs` are the input stages'
     /// kinds, by name.
-    fn validate(&self, _params: &Self::Params, _inputs: &BTreeMap<String, String>) -> Result<(), String> {
+    fn validate(
+        &self,
+        _params: &Self::Params,
+        _inputs: &BTreeMap<String, String>,
+    ) -> Result<(), String> {
         Ok(())
     }
 
@@ -55,7 +59,11 @@ pub trait DynStage: Send + Sync {
     /// JSON Schema of the params.
     fn params_schema(&self) -> Value;
     /// Validates params and returns their canonical form (defaults filled in).
-    fn validate_params(&self, params: &Value, inputs: &BTreeMap<String, String>) -> Result<Value, String>;
+    fn validate_params(
+        &self,
+        params: &Value,
+        inputs: &BTreeMap<String, String>,
+    ) -> Result<Value, String>;
     fn source_paths(&self, params: &Value, base_dir: &Path) -> Vec<PathBuf>;
     fn run(&self, params: &Value, ctx: &StageContext) -> Result<(), StageError>;
 }
@@ -78,7 +86,11 @@ impl<K: StageKind> DynStage for Erased<K> {
     fn params_schema(&self) -> Value {
         serde_json::to_value(schemars::schema_for!(K::Params)).expect("schema is JSON")
     }
-    fn validate_params(&self, params: &Value, inputs: &BTreeMap<String, String>) -> Result<Value, String> {
+    fn validate_params(
+        &self,
+        params: &Value,
+        inputs: &BTreeMap<String, String>,
+    ) -> Result<Value, String> {
         let typed: K::Params = serde_json::from_value(params.clone()).map_err(|e| e.to_string())?;
         self.0.validate(&typed, inputs)?;
         serde_json::to_value(&typed).map_err(|e| e.to_string())
@@ -89,8 +101,8 @@ impl<K: StageKind> DynStage for Erased<K> {
             .unwrap_or_default()
     }
     fn run(&self, params: &Value, ctx: &StageContext) -> Result<(), StageError> {
-        let typed: K::Params =
-            serde_json::from_value(params.clone()).map_err(|e| StageError::msg(format!("params: {e}")))?;
+        let typed: K::Params = serde_json::from_value(params.clone())
+            .map_err(|e| StageError::msg(format!("params: {e}")))?;
         self.0.run(&typed, ctx)
     }
 }

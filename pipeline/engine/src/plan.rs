@@ -50,7 +50,9 @@ pub struct Plan {
 
 fn valid_name(name: &str) -> bool {
     !name.is_empty()
-        && name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+        && name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
         && !name.starts_with(['-', '.'])
 }
 
@@ -81,12 +83,19 @@ impl Plan {
         let mut outputs: BTreeMap<String, String> = BTreeMap::new();
         for (name, stage) in &spec.stages {
             if !valid_name(name) {
-                return Err(file.stage_error(name, "a stage name may hold only letters, digits, `_` and `-`"));
+                return Err(file.stage_error(
+                    name,
+                    "a stage name may hold only letters, digits, `_` and `-`",
+                ));
             }
             if registry.get(&stage.kind).is_none() {
                 return Err(file.stage_error(
                     name,
-                    format!("unknown kind `{}` (known: {})", stage.kind, registry.names().join(", ")),
+                    format!(
+                        "unknown kind `{}` (known: {})",
+                        stage.kind,
+                        registry.names().join(", ")
+                    ),
                 ));
             }
             for input in &stage.inputs {
@@ -99,7 +108,10 @@ impl Plan {
             }
             let output = stage.output.clone().unwrap_or_else(|| name.clone());
             if !valid_name(&output) {
-                return Err(file.stage_error(name, format!("output name `{output}` is not a valid folder name")));
+                return Err(file.stage_error(
+                    name,
+                    format!("output name `{output}` is not a valid folder name"),
+                ));
             }
             if let Some(other) = outputs.insert(output.clone(), name.clone()) {
                 return Err(file.stage_error(
@@ -179,8 +191,15 @@ impl Plan {
 /// Kahn's algorithm with a sorted ready set; a cycle is an error naming its stages.
 fn topological_order(file: &SpecFile) -> Result<Vec<String>, EngineError> {
     let stages = &file.spec.stages;
-    let mut indegree: BTreeMap<&str, usize> = stages.iter().map(|(n, s)| (n.as_str(), s.inputs.len())).collect();
-    let mut ready: BTreeSet<&str> = indegree.iter().filter(|(_, d)| **d == 0).map(|(n, _)| *n).collect();
+    let mut indegree: BTreeMap<&str, usize> = stages
+        .iter()
+        .map(|(n, s)| (n.as_str(), s.inputs.len()))
+        .collect();
+    let mut ready: BTreeSet<&str> = indegree
+        .iter()
+        .filter(|(_, d)| **d == 0)
+        .map(|(n, _)| *n)
+        .collect();
     let mut order = Vec::new();
     while let Some(n) = ready.pop_first() {
         order.push(n.to_owned());
@@ -195,8 +214,15 @@ fn topological_order(file: &SpecFile) -> Result<Vec<String>, EngineError> {
         }
     }
     if order.len() < stages.len() {
-        let cycle: Vec<&str> = indegree.iter().filter(|(_, d)| **d > 0).map(|(n, _)| *n).collect();
-        return Err(file.stage_error(cycle[0], format!("inputs form a cycle through {}", cycle.join(", "))));
+        let cycle: Vec<&str> = indegree
+            .iter()
+            .filter(|(_, d)| **d > 0)
+            .map(|(n, _)| *n)
+            .collect();
+        return Err(file.stage_error(
+            cycle[0],
+            format!("inputs form a cycle through {}", cycle.join(", ")),
+        ));
     }
     Ok(order)
 }

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 use std::time::{Instant, SystemTime, UNIX_EPOCH};
 
-use grasp_io::{IoError, Manifest, TableWriter, WriteOptions, Workspace, list_parts, row_count};
+use grasp_io::{IoError, Manifest, TableWriter, Workspace, WriteOptions, list_parts, row_count};
 use grasp_schema::{RunRecord, Table};
 use indicatif::{MultiProgress, ProgressDrawTarget};
 
@@ -81,22 +81,47 @@ pub struct RunSummary {
 impl RunSummary {
     /// The summary as a text table (stage, kind, status, rows, seconds).
     pub fn table(&self) -> String {
-        let mut rows = vec![["stage".to_owned(), "kind".into(), "status".into(), "rows".into(), "seconds".into()]];
+        let mut rows = vec![[
+            "stage".to_owned(),
+            "kind".into(),
+            "status".into(),
+            "rows".into(),
+            "seconds".into(),
+        ]];
         for s in &self.stages {
             let status = match &s.outcome {
-                StageOutcome::Failed(e) => format!("failed: {}", e.lines().next().unwrap_or_default()),
+                StageOutcome::Failed(e) => {
+                    format!("failed: {}", e.lines().next().unwrap_or_default())
+                }
                 StageOutcome::Blocked(why) | StageOutcome::WouldRun(why) => {
                     format!("{}: {why}", s.outcome.label())
                 }
                 o => o.label().to_owned(),
             };
-            let r = s.rows.iter().map(|(t, n)| format!("{t}={n}")).collect::<Vec<_>>().join(" ");
-            rows.push([s.stage.clone(), s.kind.clone(), status, r, format!("{:.1}", s.seconds)]);
+            let r = s
+                .rows
+                .iter()
+                .map(|(t, n)| format!("{t}={n}"))
+                .collect::<Vec<_>>()
+                .join(" ");
+            rows.push([
+                s.stage.clone(),
+                s.kind.clone(),
+                status,
+                r,
+                format!("{:.1}", s.seconds),
+            ]);
         }
-        let widths: Vec<usize> = (0..5).map(|c| rows.iter().map(|r| r[c].chars().count()).max().unwrap_or(0)).collect();
+        let widths: Vec<usize> = (0..5)
+            .map(|c| rows.iter().map(|r| r[c].chars().count()).max().unwrap_or(0))
+            .collect();
         let mut out = String::new();
         for r in rows {
-            let line: Vec<String> = r.iter().zip(&widths).map(|(c, w)| format!("{c:<w$}")).collect();
+            let line: Vec<String> = r
+                .iter()
+                .zip(&widths)
+                .map(|(c, w)| format!("{c:<w$}"))
+                .collect();
             out.push_str(line.join("  ").trim_end());
             out.push('\n');
         }
@@ -105,7 +130,9 @@ impl RunSummary {
 }
 
 pub(crate) fn now_us() -> i64 {
-    SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_micros() as i64)
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_micros() as i64)
 }
 
 /// The current UTC time as RFC 3339 (for log lines), without a date-time dependency.
@@ -143,7 +170,8 @@ struct WorkspaceLock {
 
 fn lock(workspace: &Workspace, shared: bool) -> Result<WorkspaceLock, EngineError> {
     let path = workspace.lock_path();
-    fs::create_dir_all(path.parent().expect("lock parent")).map_err(IoError::io("creating folder", &path))?;
+    fs::create_dir_all(path.parent().expect("lock parent"))
+        .map_err(IoError::io("creating folder", &path))?;
     let mut file = fs::OpenOptions::new()
         .read(true)
         .write(true)
@@ -151,7 +179,11 @@ fn lock(workspace: &Workspace, shared: bool) -> Result<WorkspaceLock, EngineErro
         .truncate(false)
         .open(&path)
         .map_err(IoError::io("opening lock", &path))?;
-    let got = if shared { file.try_lock_shared() } else { file.try_lock() };
+    let got = if shared {
+        file.try_lock_shared()
+    } else {
+        file.try_lock()
+    };
     match got {
         Ok(()) => {}
         Err(fs::TryLockError::WouldBlock) => {
@@ -159,7 +191,11 @@ fn lock(workspace: &Workspace, shared: bool) -> Result<WorkspaceLock, EngineErro
             let holder = holder.trim();
             return Err(EngineError::Locked {
                 workspace: workspace.root().to_owned(),
-                holder: if holder.is_empty() { String::new() } else { format!(" ({holder})") },
+                holder: if holder.is_empty() {
+                    String::new()
+                } else {
+                    format!(" ({holder})")
+                },
             });
         }
         Err(fs::TryLockError::Error(e)) => return Err(IoError::io("locking", &path)(e).into()),
@@ -186,7 +222,9 @@ fn clean_leftovers(plan: &Plan) -> Result<(), EngineError> {
     }
     for stage in &plan.stages {
         let dir = ws.output_dir(&stage.output);
-        let Ok(entries) = fs::read_dir(&dir) else { continue };
+        let Ok(entries) = fs::read_dir(&dir) else {
+            continue;
+        };
         let current = ws.read_manifest(&stage.output)?.map(|m| m.version);
         for entry in entries.flatten() {
             let name = entry.file_name().to_string_lossy().into_owned();
@@ -218,7 +256,11 @@ pub(crate) fn staleness(plan: &Plan, stage: &PlannedStage) -> Result<Option<Stri
         why.push(format!("kind changed ({} → {})", m.kind, stage.kind.kind()));
     }
     if m.engine_version != crate::ENGINE_VERSION {
-        why.push(format!("engine version changed ({} → {})", m.engine_version, crate::ENGINE_VERSION));
+        why.push(format!(
+            "engine version changed ({} → {})",
+            m.engine_version,
+            crate::ENGINE_VERSION
+        ));
     }
     let mut changed = Vec::new();
     diff_json("", &m.params, &stage.params, &mut changed);
@@ -246,13 +288,22 @@ pub(crate) fn staleness(plan: &Plan, stage: &PlannedStage) -> Result<Option<Stri
     Ok(Some(why.join("; ")))
 }
 
-fn diff_json(prefix: &str, old: &serde_json::Value, new: &serde_json::Value, out: &mut Vec<String>) {
+fn diff_json(
+    prefix: &str,
+    old: &serde_json::Value,
+    new: &serde_json::Value,
+    out: &mut Vec<String>,
+) {
     use serde_json::Value;
     match (old, new) {
         (Value::Object(a), Value::Object(b)) => {
             let keys: BTreeSet<&String> = a.keys().chain(b.keys()).collect();
             for k in keys {
-                let p = if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") };
+                let p = if prefix.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{prefix}.{k}")
+                };
                 match (a.get(k), b.get(k)) {
                     (Some(x), Some(y)) => diff_json(&p, x, y, out),
                     (None, Some(y)) => out.push(format!("{p} (new: {y})")),
@@ -261,7 +312,10 @@ fn diff_json(prefix: &str, old: &serde_json::Value, new: &serde_json::Value, out
                 }
             }
         }
-        (a, b) if a != b => out.push(format!("{} ({a} → {b})", if prefix.is_empty() { "params" } else { prefix })),
+        (a, b) if a != b => out.push(format!(
+            "{} ({a} → {b})",
+            if prefix.is_empty() { "params" } else { prefix }
+        )),
         _ => {}
     }
 }
@@ -270,24 +324,40 @@ fn diff_json(prefix: &str, old: &serde_json::Value, new: &serde_json::Value, out
 /// that could run has run.
 pub fn run(plan: &Plan, options: &RunOptions) -> Result<RunSummary, EngineError> {
     let run_id = new_run_id();
-    for name in options.force.iter().chain(&options.only).chain(&options.from) {
+    for name in options
+        .force
+        .iter()
+        .chain(&options.only)
+        .chain(&options.from)
+    {
         if plan.stage(name).is_none() {
             return Err(EngineError::Selection(format!(
                 "no stage `{name}` in {} (stages: {})",
                 plan.path.display(),
-                plan.stages.iter().map(|s| s.name.as_str()).collect::<Vec<_>>().join(", ")
+                plan.stages
+                    .iter()
+                    .map(|s| s.name.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
             )));
         }
     }
-    let _lock = if options.dry_run { None } else { Some(lock(&plan.workspace, options.shard.is_some())?) };
+    let _lock = if options.dry_run {
+        None
+    } else {
+        Some(lock(&plan.workspace, options.shard.is_some())?)
+    };
     if !options.dry_run && options.shard.is_none() {
         clean_leftovers(plan)?;
     }
     let from_set = options.from.as_ref().map(|f| plan.downstream(f));
     let selected = |name: &str| -> bool {
-        (options.only.is_empty() || options.only.contains(name)) && from_set.as_ref().is_none_or(|s| s.contains(name))
+        (options.only.is_empty() || options.only.contains(name))
+            && from_set.as_ref().is_none_or(|s| s.contains(name))
     };
-    let forced = |name: &str| -> bool { options.force.contains(name) || from_set.as_ref().is_some_and(|s| s.contains(name)) };
+    let forced = |name: &str| -> bool {
+        options.force.contains(name) || from_set.as_ref().is_some_and(|s| s.contains(name))
+    };
 
     let multi = MultiProgress::with_draw_target(if options.quiet {
         ProgressDrawTarget::hidden()
@@ -313,18 +383,22 @@ pub fn run(plan: &Plan, options: &RunOptions) -> Result<RunSummary, EngineError>
                     continue;
                 }
                 let blocked = stage.inputs.iter().find_map(|n| match &reports[n].outcome {
-                    StageOutcome::Failed(_) | StageOutcome::Blocked(_) => Some(format!("input `{n}` did not complete")),
+                    StageOutcome::Failed(_) | StageOutcome::Blocked(_) => {
+                        Some(format!("input `{n}` did not complete"))
+                    }
                     StageOutcome::WouldRun(_) => Some(format!("input `{n}` would run first")),
                     _ => None,
                 });
                 let decision = if let Some(why) = blocked {
                     Some(StageOutcome::Blocked(why))
-                } else if !selected(&stage.name) {
-                    Some(StageOutcome::NotSelected)
-                } else if options.shard.is_some() && !stage.kind.shardable() {
+                } else if !selected(&stage.name) || (options.shard.is_some() && !stage.kind.shardable()) {
                     Some(StageOutcome::NotSelected)
                 } else {
-                    let why = if forced(&stage.name) { Some("forced".to_owned()) } else { staleness(plan, stage)? };
+                    let why = if forced(&stage.name) {
+                        Some("forced".to_owned())
+                    } else {
+                        staleness(plan, stage)?
+                    };
                     match why {
                         None => Some(StageOutcome::Skipped),
                         Some(why) if options.dry_run => Some(StageOutcome::WouldRun(why)),
@@ -334,10 +408,28 @@ pub fn run(plan: &Plan, options: &RunOptions) -> Result<RunSummary, EngineError>
                 if let Some(outcome) = decision {
                     pending.remove(i);
                     if outcome == StageOutcome::Skipped && !options.dry_run {
-                        let m = plan.workspace.read_manifest(&stage.output)?.expect("fresh means committed");
-                        record_lineage(plan, stage, &run_id, "skipped", None, &m.tables, now_us(), now_us(), None, &lineage)?;
+                        let m = plan
+                            .workspace
+                            .read_manifest(&stage.output)?
+                            .expect("fresh means committed");
+                        record_lineage(
+                            plan,
+                            stage,
+                            &run_id,
+                            "skipped",
+                            None,
+                            &m.tables,
+                            now_us(),
+                            now_us(),
+                            None,
+                            &lineage,
+                        )?;
                     }
-                    let rows = plan.workspace.read_manifest(&stage.output)?.map(|m| m.tables).unwrap_or_default();
+                    let rows = plan
+                        .workspace
+                        .read_manifest(&stage.output)?
+                        .map(|m| m.tables)
+                        .unwrap_or_default();
                     reports.insert(
                         stage.name.clone(),
                         StageReport {
@@ -377,7 +469,9 @@ pub fn run(plan: &Plan, options: &RunOptions) -> Result<RunSummary, EngineError>
                         StageReport {
                             stage: stage.name.clone(),
                             kind: stage.kind.kind().to_owned(),
-                            outcome: StageOutcome::Blocked(format!("input `{n}` has no committed output; run it first")),
+                            outcome: StageOutcome::Blocked(format!(
+                                "input `{n}` has no committed output; run it first"
+                            )),
                             rows: BTreeMap::new(),
                             seconds: 0.0,
                         },
@@ -389,7 +483,8 @@ pub fn run(plan: &Plan, options: &RunOptions) -> Result<RunSummary, EngineError>
                 let tx = tx.clone();
                 let (run_id, multi, lineage) = (&run_id, &multi, &lineage);
                 scope.spawn(move || {
-                    let report = execute(plan, stage, inputs, options.shard, run_id, multi, lineage);
+                    let report =
+                        execute(plan, stage, &inputs, options.shard, run_id, multi, lineage);
                     let _ = tx.send(report);
                 });
             }
@@ -402,7 +497,11 @@ pub fn run(plan: &Plan, options: &RunOptions) -> Result<RunSummary, EngineError>
         }
         Ok(())
     })?;
-    let stages: Vec<StageReport> = plan.stages.iter().map(|s| reports.remove(&s.name).expect("every stage settled")).collect();
+    let stages: Vec<StageReport> = plan
+        .stages
+        .iter()
+        .map(|s| reports.remove(&s.name).expect("every stage settled"))
+        .collect();
     let failed: Vec<String> = stages
         .iter()
         .filter_map(|s| match &s.outcome {
@@ -411,14 +510,18 @@ pub fn run(plan: &Plan, options: &RunOptions) -> Result<RunSummary, EngineError>
         })
         .collect();
     let summary = RunSummary { run_id, stages };
-    if failed.is_empty() { Ok(summary) } else { Err(EngineError::StagesFailed(failed)) }
+    if failed.is_empty() {
+        Ok(summary)
+    } else {
+        Err(EngineError::StagesFailed(failed))
+    }
 }
 
 /// Runs one stage into staging and commits it; never panics the scheduler.
 fn execute(
     plan: &Plan,
     stage: &PlannedStage,
-    inputs: Vec<InputOutput>,
+    inputs: &[InputOutput],
     shard: Option<Shard>,
     run_id: &str,
     multi: &MultiProgress,
@@ -430,11 +533,23 @@ fn execute(
     let result = execute_inner(plan, stage, inputs, shard, run_id, multi, &log_rel);
     let ended_us = now_us();
     let (outcome, rows, error) = match result {
-        Ok((rows, sharded)) => (if sharded { StageOutcome::ShardDone } else { StageOutcome::Done }, rows, None),
+        Ok((rows, sharded)) => (
+            if sharded {
+                StageOutcome::ShardDone
+            } else {
+                StageOutcome::Done
+            },
+            rows,
+            None,
+        ),
         Err(e) => {
             let msg = error_chain(e.as_ref());
             tracing::error!(stage = %stage.name, "{msg}");
-            (StageOutcome::Failed(msg.clone()), BTreeMap::new(), Some(msg))
+            (
+                StageOutcome::Failed(msg.clone()),
+                BTreeMap::new(),
+                Some(msg),
+            )
         }
     };
     let label = match &outcome {
@@ -442,7 +557,9 @@ fn execute(
         StageOutcome::ShardDone => "shard_done",
         _ => "failed",
     };
-    if let Err(e) = record_lineage(plan, stage, run_id, label, error, &rows, started_us, ended_us, shard, lineage) {
+    if let Err(e) = record_lineage(
+        plan, stage, run_id, label, error, &rows, started_us, ended_us, shard, lineage,
+    ) {
         tracing::error!(stage = %stage.name, "recording lineage: {e}");
     }
     StageReport {
@@ -472,7 +589,9 @@ fn error_chain(e: &dyn std::error::Error) -> String {
 fn scan_output(dir: &Path) -> Result<(BTreeMap<String, u64>, Vec<String>), IoError> {
     let mut tables = BTreeMap::new();
     let mut files = Vec::new();
-    let Ok(entries) = fs::read_dir(dir) else { return Ok((tables, files)) };
+    let Ok(entries) = fs::read_dir(dir) else {
+        return Ok((tables, files));
+    };
     let mut entries: Vec<_> = entries.flatten().collect();
     entries.sort_by_key(fs::DirEntry::file_name);
     for entry in entries {
@@ -489,7 +608,12 @@ fn scan_output(dir: &Path) -> Result<(BTreeMap<String, u64>, Vec<String>), IoErr
 
 fn collect_files(root: &Path, path: &Path, out: &mut Vec<String>) {
     if path.is_dir() {
-        let mut entries: Vec<_> = fs::read_dir(path).into_iter().flatten().flatten().map(|e| e.path()).collect();
+        let mut entries: Vec<_> = fs::read_dir(path)
+            .into_iter()
+            .flatten()
+            .flatten()
+            .map(|e| e.path())
+            .collect();
         entries.sort();
         for p in entries {
             collect_files(root, &p, out);
@@ -504,7 +628,7 @@ type Executed = (BTreeMap<String, u64>, bool);
 fn execute_inner(
     plan: &Plan,
     stage: &PlannedStage,
-    inputs: Vec<InputOutput>,
+    inputs: &[InputOutput],
     shard: Option<Shard>,
     run_id: &str,
     multi: &MultiProgress,
@@ -512,16 +636,20 @@ fn execute_inner(
 ) -> Result<Executed, Box<dyn std::error::Error + Send + Sync>> {
     let ws = &plan.workspace;
     let log_path = ws.logs_dir().join(log_rel);
-    fs::create_dir_all(log_path.parent().expect("log parent")).map_err(io_err("creating folder", &log_path))?;
+    fs::create_dir_all(log_path.parent().expect("log parent"))
+        .map_err(io_err("creating folder", &log_path))?;
     let log = fs::File::create(&log_path).map_err(io_err("creating", &log_path))?;
-    let shards_root = ws.output_dir(&stage.output).join("shards").join(&stage.fingerprint);
+    let shards_root = ws
+        .output_dir(&stage.output)
+        .join("shards")
+        .join(&stage.fingerprint);
     let make_ctx = |out_dir: PathBuf, shard: Option<Shard>, log: fs::File| StageContext {
         stage: stage.name.clone(),
         kind: stage.kind.kind(),
         base_dir: plan.base_dir.clone(),
         out_dir,
         shard,
-        inputs: inputs.clone(),
+        inputs: inputs.to_vec(),
         fingerprint: stage.fingerprint.clone(),
         log: Mutex::new(log),
         progress: multi.clone(),
@@ -533,7 +661,10 @@ fn execute_inner(
         let staging = shards_root.join(format!(".{}-{run_id}", shard.dir_name()));
         fs::create_dir_all(&staging).map_err(io_err("creating folder", &staging))?;
         let ctx = make_ctx(staging.clone(), Some(shard), log);
-        ctx.info(format!("shard {shard} of `{}` ({})", stage.name, stage.fingerprint));
+        ctx.info(format!(
+            "shard {shard} of `{}` ({})",
+            stage.name, stage.fingerprint
+        ));
         if let Err(e) = stage.kind.run(&stage.params, &ctx) {
             let _ = fs::remove_dir_all(&staging);
             return Err(Box::new(e));
@@ -550,9 +681,14 @@ fn execute_inner(
     let staging = ws.staging_dir().join(format!("{}-{run_id}", stage.output));
     fs::create_dir_all(&staging).map_err(io_err("creating folder", &staging))?;
     let ctx = make_ctx(staging.clone(), None, log);
-    ctx.info(format!("running `{}` ({}), fingerprint {}", stage.name, stage.kind.kind(), stage.fingerprint));
+    ctx.info(format!(
+        "running `{}` ({}), fingerprint {}",
+        stage.name,
+        stage.kind.kind(),
+        stage.fingerprint
+    ));
 
-    let shard_dirs = complete_shards(&shards_root)?;
+    let shard_dirs = complete_shards(&shards_root);
     let result = if let Some((count, present)) = shard_dirs {
         // Merge: run the shards nobody ran, then gather every shard's parts.
         for index in (0..count).filter(|i| !present.contains(i)) {
@@ -560,15 +696,22 @@ fn execute_inner(
             let dir = shards_root.join(s.dir_name());
             let tmp = shards_root.join(format!(".{}-{run_id}", s.dir_name()));
             fs::create_dir_all(&tmp).map_err(io_err("creating folder", &tmp))?;
-            let log = fs::OpenOptions::new().append(true).open(&log_path).map_err(io_err("opening", &log_path))?;
+            let log = fs::OpenOptions::new()
+                .append(true)
+                .open(&log_path)
+                .map_err(io_err("opening", &log_path))?;
             let sctx = make_ctx(tmp.clone(), Some(s), log);
             stage.kind.run(&stage.params, &sctx)?;
             fs::rename(&tmp, &dir).map_err(io_err("renaming into place", &dir))?;
         }
         ctx.info(format!("merging {count} shards"));
-        merge_shards(&shards_root, count, &staging).map_err(|e| Box::new(e) as Box<dyn std::error::Error + Send + Sync>)
+        merge_shards(&shards_root, count, &staging)
+            .map_err(|e| Box::new(e) as Box<dyn std::error::Error + Send + Sync>)
     } else {
-        stage.kind.run(&stage.params, &ctx).map_err(|e| Box::new(e) as Box<dyn std::error::Error + Send + Sync>)
+        stage
+            .kind
+            .run(&stage.params, &ctx)
+            .map_err(|e| Box::new(e) as Box<dyn std::error::Error + Send + Sync>)
     };
     if let Err(e) = result {
         ctx.warn(format!("failed: {}", error_chain(e.as_ref())));
@@ -610,8 +753,10 @@ fn execute_inner(
 }
 
 /// `Some((N, present shard indices))` when shard outputs of this fingerprint exist.
-fn complete_shards(root: &Path) -> Result<Option<(usize, BTreeSet<usize>)>, IoError> {
-    let Ok(entries) = fs::read_dir(root) else { return Ok(None) };
+fn complete_shards(root: &Path) -> Option<(usize, BTreeSet<usize>)> {
+    let Ok(entries) = fs::read_dir(root) else {
+        return None;
+    };
     let mut count = None;
     let mut present = BTreeSet::new();
     for entry in entries.flatten() {
@@ -630,23 +775,32 @@ fn complete_shards(root: &Path) -> Result<Option<(usize, BTreeSet<usize>)>, IoEr
             present.insert(i);
         }
     }
-    Ok(count.map(|c| (c, present)))
+    count.map(|c| (c, present))
 }
 
 fn merge_shards(root: &Path, count: usize, staging: &Path) -> Result<(), IoError> {
     for index in 0..count {
         let dir = root.join(Shard { index, count }.dir_name());
-        for entry in fs::read_dir(&dir).map_err(io_err("listing", &dir))?.flatten() {
+        for entry in fs::read_dir(&dir)
+            .map_err(io_err("listing", &dir))?
+            .flatten()
+        {
             let src = entry.path();
             let dst_dir = staging.join(entry.file_name());
             if src.is_dir() {
                 fs::create_dir_all(&dst_dir).map_err(io_err("creating folder", &dst_dir))?;
-                for part in fs::read_dir(&src).map_err(io_err("listing", &src))?.flatten() {
+                for part in fs::read_dir(&src)
+                    .map_err(io_err("listing", &src))?
+                    .flatten()
+                {
                     let dst = dst_dir.join(part.file_name());
                     fs::rename(part.path(), &dst).map_err(io_err("moving", &dst))?;
                 }
             } else {
-                let dst = staging.join(format!("shard-{index:04}-{}", entry.file_name().to_string_lossy()));
+                let dst = staging.join(format!(
+                    "shard-{index:04}-{}",
+                    entry.file_name().to_string_lossy()
+                ));
                 fs::rename(&src, &dst).map_err(io_err("moving", &dst))?;
             }
         }
@@ -667,7 +821,9 @@ fn record_lineage(
     shard: Option<Shard>,
     lock: &Mutex<()>,
 ) -> Result<(), EngineError> {
-    let _guard = lock.lock().map_err(|_| EngineError::Selection("lineage lock poisoned".into()))?;
+    let _guard = lock
+        .lock()
+        .map_err(|_| EngineError::Selection("lineage lock poisoned".into()))?;
     let record = RunRecord {
         run_id: run_id.to_owned(),
         pipeline: plan.path.display().to_string(),
@@ -681,11 +837,19 @@ fn record_lineage(
         ended_at,
         outcome: outcome.to_owned(),
         error,
-        log_path: PathBuf::from("logs").join(&stage.name).join(format!("{run_id}.log")).display().to_string(),
+        log_path: PathBuf::from("logs")
+            .join(&stage.name)
+            .join(format!("{run_id}.log"))
+            .display()
+            .to_string(),
         shard: shard.map(|s| s.to_string()),
     };
     let options = WriteOptions {
-        part_prefix: format!("{run_id}-{}-{}-", stage.name, shard.map_or("all".into(), |s| s.dir_name())),
+        part_prefix: format!(
+            "{run_id}-{}-{}-",
+            stage.name,
+            shard.map_or("all".into(), |s| s.dir_name())
+        ),
         ..WriteOptions::default()
     };
     let mut w = TableWriter::create(plan.workspace.runs_dir(), Table::Runs, options)?;

@@ -106,7 +106,10 @@ impl SpecFile {
             if in_stages {
                 let key = trimmed.trim_start_matches(['"', '\'']);
                 if let Some(rest) = key.strip_prefix(stage)
-                    && rest.trim_start_matches(['"', '\'']).trim_start().starts_with(':')
+                    && rest
+                        .trim_start_matches(['"', '\''])
+                        .trim_start()
+                        .starts_with(':')
                 {
                     return Some((i + 1, line.len() - trimmed.len() + 1));
                 }
@@ -121,7 +124,8 @@ impl SpecFile {
 /// Committed as `schemas/pipeline.schema.json` so editors can validate pipelines.
 pub fn pipeline_json_schema(registry: &crate::Registry) -> serde_json::Value {
     use serde_json::{Value, json};
-    let mut root = serde_json::to_value(schemars::schema_for!(PipelineSpec)).expect("schema is JSON");
+    let mut root =
+        serde_json::to_value(schemars::schema_for!(PipelineSpec)).expect("schema is JSON");
     let mut all_of = Vec::new();
     let mut defs = root.get("$defs").cloned().unwrap_or_else(|| json!({}));
     for kind in registry.kinds() {

@@ -6,7 +6,9 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use grasp_engine::spec::SpecFile;
-use grasp_engine::{Plan, Registry, RunOptions, StageContext, StageError, StageKind, StageOutcome, StageStatus};
+use grasp_engine::{
+    Plan, Registry, RunOptions, StageContext, StageError, StageKind, StageOutcome, StageStatus,
+};
 use grasp_schema::{SplitRecord, Table};
 use serde::{Deserialize, Serialize};
 
@@ -38,8 +40,16 @@ impl StageKind for Count {
     fn shardable(&self) -> bool {
         true
     }
-    fn validate(&self, p: &CountParams, _: &std::collections::BTreeMap<String, String>) -> Result<(), String> {
-        if p.batches == 0 { Err("batches must be at least 1".into()) } else { Ok(()) }
+    fn validate(
+        &self,
+        p: &CountParams,
+        _: &std::collections::BTreeMap<String, String>,
+    ) -> Result<(), String> {
+        if p.batches == 0 {
+            Err("batches must be at least 1".into())
+        } else {
+            Ok(())
+        }
     }
     fn run(&self, p: &CountParams, ctx: &StageContext) -> Result<(), StageError> {
         let mut w = ctx.writer(Table::Splits)?;
@@ -101,7 +111,12 @@ impl StageKind for Fail {
     }
     fn run(&self, _: &ConcatParams, ctx: &StageContext) -> Result<(), StageError> {
         let mut w = ctx.writer(Table::Splits)?;
-        w.write_records(&[SplitRecord { scene_id: "x".into(), scheme: "t".into(), fold: 0, subset: "train".into() }])?;
+        w.write_records(&[SplitRecord {
+            scene_id: "x".into(),
+            scheme: "t".into(),
+            fold: 0,
+            subset: "train".into(),
+        }])?;
         Err(StageError::msg("this stage always fails"))
     }
 }
@@ -123,17 +138,32 @@ fn plan(path: &Path) -> Plan {
 }
 
 fn quiet() -> RunOptions {
-    RunOptions { quiet: true, ..RunOptions::default() }
+    RunOptions {
+        quiet: true,
+        ..RunOptions::default()
+    }
 }
 
 fn outcomes(summary: &grasp_engine::RunSummary) -> Vec<(String, &'static str)> {
-    summary.stages.iter().map(|s| (s.stage.clone(), s.outcome.label())).collect()
+    summary
+        .stages
+        .iter()
+        .map(|s| (s.stage.clone(), s.outcome.label()))
+        .collect()
 }
 
 fn rows_of(plan: &Plan, output: &str) -> Vec<String> {
-    let m = plan.workspace.read_manifest(output).unwrap().expect("committed");
+    let m = plan
+        .workspace
+        .read_manifest(output)
+        .unwrap()
+        .expect("committed");
     let dir = plan.workspace.table_dir(output, &m, "splits");
-    let mut ids: Vec<String> = grasp_io::read_records::<SplitRecord>(&dir).unwrap().into_iter().map(|r| r.scene_id).collect();
+    let mut ids: Vec<String> = grasp_io::read_records::<SplitRecord>(&dir)
+        .unwrap()
+        .into_iter()
+        .map(|r| r.scene_id)
+        .collect();
     ids.sort();
     ids
 }
@@ -152,7 +182,10 @@ fn parse_err(yaml: &str) -> String {
         Ok(f) => f,
         Err(e) => return e.to_string(),
     };
-    Plan::from_spec(&file, &registry()).map(|_| ()).unwrap_err().to_string()
+    Plan::from_spec(&file, &registry())
+        .map(|_| ())
+        .unwrap_err()
+        .to_string()
 }
 
 #[test]
@@ -166,22 +199,33 @@ fn parse_and_validation_errors_name_file_line_and_stage() {
         "wrong_type",
         parse_err("workspace: ws\nstages:\n  a:\n    kind: count\n    inputs: 3\n")
     );
-    insta::assert_snapshot!("unknown_kind", parse_err("workspace: ws\nstages:\n  a: { kind: simulatee }\n"));
+    insta::assert_snapshot!(
+        "unknown_kind",
+        parse_err("workspace: ws\nstages:\n  a: { kind: simulatee }\n")
+    );
     insta::assert_snapshot!(
         "unknown_input",
-        parse_err("workspace: ws\nstages:\n  a: { kind: count, params: { rows: 1 } }\n  b: { kind: concat, inputs: [z] }\n")
+        parse_err(
+            "workspace: ws\nstages:\n  a: { kind: count, params: { rows: 1 } }\n  b: { kind: concat, inputs: [z] }\n"
+        )
     );
     insta::assert_snapshot!(
         "cycle",
-        parse_err("workspace: ws\nstages:\n  a: { kind: concat, inputs: [b] }\n  b: { kind: concat, inputs: [a] }\n")
+        parse_err(
+            "workspace: ws\nstages:\n  a: { kind: concat, inputs: [b] }\n  b: { kind: concat, inputs: [a] }\n"
+        )
     );
     insta::assert_snapshot!(
         "two_stages_one_output",
-        parse_err("workspace: ws\nstages:\n  a: { kind: count, params: { rows: 1 } }\n  b: { kind: count, output: a, params: { rows: 1 } }\n")
+        parse_err(
+            "workspace: ws\nstages:\n  a: { kind: count, params: { rows: 1 } }\n  b: { kind: count, output: a, params: { rows: 1 } }\n"
+        )
     );
     insta::assert_snapshot!(
         "bad_param_key",
-        parse_err("workspace: ws\nstages:\n  a:\n    kind: count\n    params: { rows: 1, rowz: 2 }\n")
+        parse_err(
+            "workspace: ws\nstages:\n  a:\n    kind: count\n    params: { rows: 1, rowz: 2 }\n"
+        )
     );
     insta::assert_snapshot!(
         "bad_param_type",
@@ -189,7 +233,9 @@ fn parse_and_validation_errors_name_file_line_and_stage() {
     );
     insta::assert_snapshot!(
         "kind_validation",
-        parse_err("workspace: ws\nstages:\n  a:\n    kind: count\n    params: { rows: 1, batches: 0 }\n")
+        parse_err(
+            "workspace: ws\nstages:\n  a:\n    kind: count\n    params: { rows: 1, batches: 0 }\n"
+        )
     );
 }
 
@@ -206,23 +252,40 @@ fn dag_order_is_topological_and_deterministic() {
 fn fingerprints_change_with_params_and_inputs_only() {
     let dir = tempfile::tempdir().unwrap();
     let base = plan(&write_pipeline(dir.path(), CHAIN));
-    let fp = |p: &Plan| p.stages.iter().map(|s| (s.name.clone(), s.fingerprint.clone())).collect::<std::collections::BTreeMap<_, _>>();
+    let fp = |p: &Plan| {
+        p.stages
+            .iter()
+            .map(|s| (s.name.clone(), s.fingerprint.clone()))
+            .collect::<std::collections::BTreeMap<_, _>>()
+    };
     let f0 = fp(&base);
     // Same meaning, other spelling: key order, comments, defaults written out.
     let same = "# a comment\nworkspace: ws\nstages:\n  b: { params: { label: b, rows: 5 }, kind: count }\n  a: { kind: count, params: { rows: 10, batches: 1 } }\n  c: { kind: concat, inputs: [a, b], description: people text }\n  d: { kind: concat, inputs: [c] }\n";
     assert_eq!(fp(&plan(&write_pipeline(dir.path(), same))), f0);
     // A param of `b` changes b, c, d but not a.
-    let f1 = fp(&plan(&write_pipeline(dir.path(), &CHAIN.replace("rows: 5", "rows: 6"))));
+    let f1 = fp(&plan(&write_pipeline(
+        dir.path(),
+        &CHAIN.replace("rows: 5", "rows: 6"),
+    )));
     assert_eq!(f1["a"], f0["a"]);
     for s in ["b", "c", "d"] {
         assert_ne!(f1[s], f0[s], "{s}");
     }
     // A param of `d` changes only d.
-    let f2 = fp(&plan(&write_pipeline(dir.path(), &CHAIN.replace("inputs: [c] }", "inputs: [c], params: { note: x } }"))));
-    assert_eq!((f2["a"].as_str(), f2["b"].as_str(), f2["c"].as_str()), (f0["a"].as_str(), f0["b"].as_str(), f0["c"].as_str()));
+    let f2 = fp(&plan(&write_pipeline(
+        dir.path(),
+        &CHAIN.replace("inputs: [c] }", "inputs: [c], params: { note: x } }"),
+    )));
+    assert_eq!(
+        (f2["a"].as_str(), f2["b"].as_str(), f2["c"].as_str()),
+        (f0["a"].as_str(), f0["b"].as_str(), f0["c"].as_str())
+    );
     assert_ne!(f2["d"], f0["d"]);
     // Dropping an input changes the stage.
-    let f3 = fp(&plan(&write_pipeline(dir.path(), &CHAIN.replace("inputs: [a, b]", "inputs: [a]"))));
+    let f3 = fp(&plan(&write_pipeline(
+        dir.path(),
+        &CHAIN.replace("inputs: [a, b]", "inputs: [a]"),
+    )));
     assert_ne!(f3["c"], f0["c"]);
 }
 
@@ -232,34 +295,58 @@ fn second_run_skips_and_an_edit_reruns_exactly_the_affected_stages() {
     let path = write_pipeline(dir.path(), CHAIN);
     let p = plan(&path);
     let s1 = grasp_engine::run(&p, &quiet()).unwrap();
-    assert!(outcomes(&s1).iter().all(|(_, o)| *o == "done"), "{:?}", outcomes(&s1));
+    assert!(
+        outcomes(&s1).iter().all(|(_, o)| *o == "done"),
+        "{:?}",
+        outcomes(&s1)
+    );
     assert_eq!(rows_of(&p, "d").len(), 15);
     let s2 = grasp_engine::run(&p, &quiet()).unwrap();
-    assert!(outcomes(&s2).iter().all(|(_, o)| *o == "skipped"), "{:?}", outcomes(&s2));
+    assert!(
+        outcomes(&s2).iter().all(|(_, o)| *o == "skipped"),
+        "{:?}",
+        outcomes(&s2)
+    );
 
     let path = write_pipeline(dir.path(), &CHAIN.replace("rows: 5", "rows: 7"));
     let p = plan(&path);
     let st = grasp_engine::status(&p).unwrap();
     assert_eq!(st[0].2, StageStatus::Fresh);
-    assert_eq!(st[1].2, StageStatus::Stale("params changed: rows (5 → 7)".into()));
+    assert_eq!(
+        st[1].2,
+        StageStatus::Stale("params changed: rows (5 → 7)".into())
+    );
     assert_eq!(st[2].2, StageStatus::Stale("input `b` changed".into()));
     assert_eq!(st[3].2, StageStatus::Stale("input `c` changed".into()));
     let s3 = grasp_engine::run(&p, &quiet()).unwrap();
     assert_eq!(
         outcomes(&s3),
-        [("a".into(), "skipped"), ("b".into(), "done"), ("c".into(), "done"), ("d".into(), "done")]
+        [
+            ("a".into(), "skipped"),
+            ("b".into(), "done"),
+            ("c".into(), "done"),
+            ("d".into(), "done")
+        ]
     );
     assert_eq!(rows_of(&p, "d").len(), 17);
     // Only the current version is kept.
-    let versions: Vec<_> = std::fs::read_dir(p.workspace.output_dir("d")).unwrap().flatten().filter(|e| e.file_name().to_string_lossy().starts_with("v-")).collect();
+    let versions: Vec<_> = std::fs::read_dir(p.workspace.output_dir("d"))
+        .unwrap()
+        .flatten()
+        .filter(|e| e.file_name().to_string_lossy().starts_with("v-"))
+        .collect();
     assert_eq!(versions.len(), 1);
 
     // Lineage: 4 done + 4 skipped + 3 done + 1 skipped.
-    let runs: Vec<grasp_schema::RunRecord> = grasp_io::read_records(&p.workspace.runs_dir()).unwrap();
+    let runs: Vec<grasp_schema::RunRecord> =
+        grasp_io::read_records(&p.workspace.runs_dir()).unwrap();
     assert_eq!(runs.len(), 12);
     assert_eq!(runs.iter().filter(|r| r.outcome == "done").count(), 7);
     assert!(runs.iter().all(|r| r.pipeline.ends_with("pipeline.yaml")));
-    let log = runs.iter().find(|r| r.stage == "a" && r.outcome == "done").unwrap();
+    let log = runs
+        .iter()
+        .find(|r| r.stage == "a" && r.outcome == "done")
+        .unwrap();
     let text = std::fs::read_to_string(p.workspace.root().join(&log.log_path)).unwrap();
     assert!(text.contains("wrote 10 rows"), "{text}");
 }
@@ -269,24 +356,96 @@ fn force_only_from_and_dry_run() {
     let dir = tempfile::tempdir().unwrap();
     let p = plan(&write_pipeline(dir.path(), CHAIN));
     // --only on a fresh workspace: the inputs are missing.
-    let s = grasp_engine::run(&p, &RunOptions { only: BTreeSet::from(["c".into()]), ..quiet() }).unwrap();
+    let s = grasp_engine::run(
+        &p,
+        &RunOptions {
+            only: BTreeSet::from(["c".into()]),
+            ..quiet()
+        },
+    )
+    .unwrap();
     assert_eq!(outcomes(&s)[2], ("c".into(), "blocked"));
     // Dry run says what would happen and writes nothing.
-    let s = grasp_engine::run(&p, &RunOptions { dry_run: true, ..quiet() }).unwrap();
-    assert_eq!(s.stages[0].outcome, StageOutcome::WouldRun("no committed output".into()));
+    let s = grasp_engine::run(
+        &p,
+        &RunOptions {
+            dry_run: true,
+            ..quiet()
+        },
+    )
+    .unwrap();
+    assert_eq!(
+        s.stages[0].outcome,
+        StageOutcome::WouldRun("no committed output".into())
+    );
     assert_eq!(s.stages[2].outcome.label(), "blocked");
     assert!(!p.workspace.output_dir("a").exists());
 
     grasp_engine::run(&p, &quiet()).unwrap();
-    let s = grasp_engine::run(&p, &RunOptions { force: BTreeSet::from(["b".into()]), ..quiet() }).unwrap();
-    assert_eq!(outcomes(&s), [("a".into(), "skipped"), ("b".into(), "done"), ("c".into(), "skipped"), ("d".into(), "skipped")]);
-    let s = grasp_engine::run(&p, &RunOptions { from: Some("c".into()), ..quiet() }).unwrap();
-    assert_eq!(outcomes(&s), [("a".into(), "not selected"), ("b".into(), "not selected"), ("c".into(), "done"), ("d".into(), "done")]);
-    let s = grasp_engine::run(&p, &RunOptions { only: BTreeSet::from(["a".into()]), force: BTreeSet::from(["a".into()]), ..quiet() }).unwrap();
+    let s = grasp_engine::run(
+        &p,
+        &RunOptions {
+            force: BTreeSet::from(["b".into()]),
+            ..quiet()
+        },
+    )
+    .unwrap();
+    assert_eq!(
+        outcomes(&s),
+        [
+            ("a".into(), "skipped"),
+            ("b".into(), "done"),
+            ("c".into(), "skipped"),
+            ("d".into(), "skipped")
+        ]
+    );
+    let s = grasp_engine::run(
+        &p,
+        &RunOptions {
+            from: Some("c".into()),
+            ..quiet()
+        },
+    )
+    .unwrap();
+    assert_eq!(
+        outcomes(&s),
+        [
+            ("a".into(), "not selected"),
+            ("b".into(), "not selected"),
+            ("c".into(), "done"),
+            ("d".into(), "done")
+        ]
+    );
+    let s = grasp_engine::run(
+        &p,
+        &RunOptions {
+            only: BTreeSet::from(["a".into()]),
+            force: BTreeSet::from(["a".into()]),
+            ..quiet()
+        },
+    )
+    .unwrap();
     assert_eq!(outcomes(&s)[0], ("a".into(), "done"));
-    assert!(s.stages[1..].iter().all(|s| s.outcome == StageOutcome::NotSelected));
-    let err = grasp_engine::run(&p, &RunOptions { only: BTreeSet::from(["nope".into()]), ..quiet() }).unwrap_err();
-    assert_eq!(err.to_string(), format!("no stage `nope` in {} (stages: a, b, c, d)", p.path.display()));
+    assert!(
+        s.stages[1..]
+            .iter()
+            .all(|s| s.outcome == StageOutcome::NotSelected)
+    );
+    let err = grasp_engine::run(
+        &p,
+        &RunOptions {
+            only: BTreeSet::from(["nope".into()]),
+            ..quiet()
+        },
+    )
+    .unwrap_err();
+    assert_eq!(
+        err.to_string(),
+        format!(
+            "no stage `nope` in {} (stages: a, b, c, d)",
+            p.path.display()
+        )
+    );
 }
 
 #[test]
@@ -295,12 +454,18 @@ fn a_failing_stage_blocks_its_downstream_and_keeps_old_output() {
     let p = plan(&write_pipeline(dir.path(), CHAIN));
     grasp_engine::run(&p, &quiet()).unwrap();
     let before = rows_of(&p, "c");
-    let p = plan(&write_pipeline(dir.path(), &CHAIN.replace("c: { kind: concat", "c: { kind: fail")));
+    let p = plan(&write_pipeline(
+        dir.path(),
+        &CHAIN.replace("c: { kind: concat", "c: { kind: fail"),
+    ));
     let err = grasp_engine::run(&p, &quiet()).unwrap_err();
     assert_eq!(err.to_string(), "stages failed: c: this stage always fails");
     // The committed `c` is the old one, untouched; `d` was blocked; nothing is left in staging.
     assert_eq!(rows_of(&p, "c"), before);
-    assert_eq!(grasp_engine::status(&p).unwrap()[3].2, StageStatus::Stale("input `c` changed".into()));
+    assert_eq!(
+        grasp_engine::status(&p).unwrap()[3].2,
+        StageStatus::Stale("input `c` changed".into())
+    );
     let staging = p.workspace.staging_dir();
     assert!(!staging.exists() || std::fs::read_dir(&staging).unwrap().count() == 0);
 }
@@ -312,8 +477,12 @@ const CHILD_ENV: &str = "GRASP_ENGINE_TEST_CHILD";
 /// Entry point of child processes (does nothing in a normal test run).
 #[test]
 fn zz_child_process_entry() {
-    let Ok(path) = std::env::var(CHILD_ENV) else { return };
-    let shard = std::env::var("GRASP_ENGINE_TEST_SHARD").ok().map(|s| grasp_engine::Shard::parse(&s).unwrap());
+    let Ok(path) = std::env::var(CHILD_ENV) else {
+        return;
+    };
+    let shard = std::env::var("GRASP_ENGINE_TEST_SHARD")
+        .ok()
+        .map(|s| grasp_engine::Shard::parse(&s).unwrap());
     let p = plan(Path::new(&path));
     match grasp_engine::run(&p, &RunOptions { shard, ..quiet() }) {
         Ok(_) => std::process::exit(0),
@@ -326,10 +495,16 @@ fn zz_child_process_entry() {
 
 fn child(path: &Path, shard: Option<&str>) -> Command {
     let mut c = Command::new(std::env::current_exe().unwrap());
-    c.args(["--exact", "zz_child_process_entry", "--nocapture", "--test-threads", "1"])
-        .env(CHILD_ENV, path)
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped());
+    c.args([
+        "--exact",
+        "zz_child_process_entry",
+        "--nocapture",
+        "--test-threads",
+        "1",
+    ])
+    .env(CHILD_ENV, path)
+    .stdout(Stdio::null())
+    .stderr(Stdio::piped());
     if let Some(s) = shard {
         c.env("GRASP_ENGINE_TEST_SHARD", s);
     }
@@ -367,21 +542,34 @@ fn sigkill_at_any_moment_keeps_the_committed_output_and_the_next_run_redoes_only
         let p = plan(&path);
         // Whatever moment it died at, each output is a complete version: old or new.
         let rows = rows_of(&p, "slow");
-        assert!(rows == old_rows || (rows.len() == 400 && rows.iter().all(|r| r.starts_with("new"))), "torn output after kill at {delay:?}");
+        assert!(
+            rows == old_rows || (rows.len() == 400 && rows.iter().all(|r| r.starts_with("new"))),
+            "torn output after kill at {delay:?}"
+        );
         if let Some(m) = p.workspace.read_manifest("after").unwrap() {
-            assert_eq!(grasp_io::row_count(&p.workspace.table_dir("after", &m, "splits")).unwrap(), 400);
+            assert_eq!(
+                grasp_io::row_count(&p.workspace.table_dir("after", &m, "splits")).unwrap(),
+                400
+            );
         }
     }
     // The next run completes whatever was not committed, and nothing else.
     let p = plan(&path);
     let s = grasp_engine::run(&p, &quiet()).unwrap();
     for r in &s.stages {
-        assert!(matches!(r.outcome, StageOutcome::Done | StageOutcome::Skipped));
+        assert!(matches!(
+            r.outcome,
+            StageOutcome::Done | StageOutcome::Skipped
+        ));
     }
     assert!(rows_of(&p, "slow").iter().all(|r| r.starts_with("new")));
     assert_eq!(rows_of(&p, "after"), rows_of(&p, "slow"));
     // And leftovers of killed runs are gone.
-    let leftovers: Vec<_> = std::fs::read_dir(p.workspace.output_dir("slow")).unwrap().flatten().map(|e| e.file_name()).collect();
+    let leftovers: Vec<_> = std::fs::read_dir(p.workspace.output_dir("slow"))
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name())
+        .collect();
     assert_eq!(leftovers.len(), 2, "{leftovers:?}"); // MANIFEST.json and one version
 }
 
@@ -396,8 +584,13 @@ fn a_second_run_on_the_same_workspace_is_refused_with_a_clear_message() {
         assert!(Instant::now() < deadline, "child never started");
         std::thread::sleep(Duration::from_millis(10));
     }
-    let err = grasp_engine::run(&plan(&path), &quiet()).unwrap_err().to_string();
-    assert!(err.contains("is locked by another grasp run (pid "), "{err}");
+    let err = grasp_engine::run(&plan(&path), &quiet())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("is locked by another grasp run (pid "),
+        "{err}"
+    );
     assert!(c.wait().unwrap().success());
     grasp_engine::run(&plan(&path), &quiet()).unwrap();
 }
@@ -408,15 +601,28 @@ fn shards_from_several_processes_merge_into_the_unsharded_result() {
     let yaml = "workspace: ws\nstages:\n  gen: { kind: count, params: { rows: 101, batches: 4, label: s } }\n  after: { kind: concat, inputs: [gen] }\n";
     let path = write_pipeline(dir.path(), yaml);
     // Shards 0 and 2 of 3 in two concurrent processes; shard 1 is left for the merging run.
-    let children: Vec<_> = ["0/3", "2/3"].iter().map(|s| child(&path, Some(s)).spawn().unwrap()).collect();
+    let children: Vec<_> = ["0/3", "2/3"]
+        .iter()
+        .map(|s| child(&path, Some(s)).spawn().unwrap())
+        .collect();
     for c in children {
         let out = c.wait_with_output().unwrap();
-        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
     }
     let p = plan(&path);
-    assert!(p.workspace.read_manifest("gen").unwrap().is_none(), "a shard run does not commit");
+    assert!(
+        p.workspace.read_manifest("gen").unwrap().is_none(),
+        "a shard run does not commit"
+    );
     let s = grasp_engine::run(&p, &quiet()).unwrap();
-    assert_eq!(outcomes(&s), [("gen".into(), "done"), ("after".into(), "done")]);
+    assert_eq!(
+        outcomes(&s),
+        [("gen".into(), "done"), ("after".into(), "done")]
+    );
     let expected: Vec<String> = (0..101).map(|i| format!("s{i:06}")).collect();
     assert_eq!(rows_of(&p, "gen"), expected);
     assert_eq!(rows_of(&p, "after"), expected);

@@ -2,6 +2,8 @@
 
 use std::fs;
 
+use parquet::file::reader::FileReader;
+
 use grasp_io::{TableReader, TableWriter, WriteOptions, list_parts, read_records, row_count};
 use grasp_schema::{GraspRecord, Image, SceneRecord, Table, content_id, encode_depth_m};
 
@@ -14,9 +16,9 @@ fn grasp(i: u32) -> GraspRecord {
         width_px: 40.0,
         jaw_px: 15.0,
         theta_rad: -1.0 + f64::from(i % 20) * 0.1,
-        success: i % 3 == 0,
+        success: i.is_multiple_of(3),
         label_source: "dataset".into(),
-        score: (i % 2 == 0).then_some(0.5),
+        score: i.is_multiple_of(2).then_some(0.5),
         trial: None,
     }
 }
@@ -97,7 +99,6 @@ fn parts_rotate_and_metadata_carries_the_version() {
 
     let file = fs::File::open(&summary.parts[0]).unwrap();
     let reader = parquet::file::serialized_reader::SerializedFileReader::new(file).unwrap();
-    use parquet::file::reader::FileReader;
     let kv = reader
         .metadata()
         .file_metadata()

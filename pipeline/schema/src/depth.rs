@@ -14,7 +14,11 @@ pub fn encode_depth_m(depth_m: &[f32]) -> Vec<u8> {
 }
 
 /// Decodes `scenes.depth_m` bytes back into `width_px × height_px` metres.
-pub fn decode_depth_m(bytes: &[u8], width_px: u32, height_px: u32) -> Result<Vec<f32>, SchemaError> {
+pub fn decode_depth_m(
+    bytes: &[u8],
+    width_px: u32,
+    height_px: u32,
+) -> Result<Vec<f32>, SchemaError> {
     let n = width_px as usize * height_px as usize;
     if bytes.len() != n * 4 {
         return Err(SchemaError::DepthSize {

@@ -46,7 +46,8 @@ pub fn schema_json(table: Table) -> String {
     s
 }
 
-fn type_text(data_type: &DataType) -> String {
+/// A short text form of a type: `struct<bytes: Binary, path: Utf8>`, `Float64[16]`.
+pub fn type_text(data_type: &DataType) -> String {
     match data_type {
         DataType::Struct(fields) => format!(
             "struct<{}>",

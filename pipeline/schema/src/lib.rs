@@ -24,7 +24,7 @@ use arrow::datatypes::Schema;
 use arrow::record_batch::RecordBatch;
 
 pub use depth::{decode_depth_m, encode_depth_m};
-pub use json::{readme_markdown, schema_json};
+pub use json::{readme_markdown, schema_json, type_text};
 pub use records::{
     GraspRecord, Image, MetricRecord, PredictionRecord, Record, RunRecord, SceneRecord, SimEnv,
     SplitRecord, TrialDetails, content_id, from_batch, to_batch,
@@ -55,7 +55,9 @@ pub enum SchemaError {
     },
     #[error("table `{table}`: column `{column}` is nullable in the data but not in schema v1")]
     UnexpectedNullable { table: &'static str, column: String },
-    #[error("table `{table}`: schema version {found} is not supported (this build reads {SCHEMA_VERSION})")]
+    #[error(
+        "table `{table}`: schema version {found} is not supported (this build reads {SCHEMA_VERSION})"
+    )]
     Version { table: &'static str, found: String },
     #[error("table `{table}`, row {row}: {message}")]
     Row {

@@ -55,9 +55,15 @@ impl Table {
     /// One sentence on what a row is.
     pub fn doc(self) -> &'static str {
         match self {
-            Table::Scenes => "One row per captured RGB-D view (a dataset image or a simulated render).",
-            Table::Grasps => "One row per grasp rectangle of a scene: a dataset label or a simulated trial, successes and failures.",
-            Table::Predictions => "One row per predicted rectangle (top-1 per image) of a model at a checkpoint.",
+            Table::Scenes => {
+                "One row per captured RGB-D view (a dataset image or a simulated render)."
+            }
+            Table::Grasps => {
+                "One row per grasp rectangle of a scene: a dataset label or a simulated trial, successes and failures."
+            }
+            Table::Predictions => {
+                "One row per predicted rectangle (top-1 per image) of a model at a checkpoint."
+            }
             Table::Metrics => "One row per training run, phase, epoch and subset.",
             Table::Runs => "Lineage: one row per stage execution of a pipeline.",
             Table::Splits => "Which subset each scene belongs to, per split scheme and fold.",
@@ -89,10 +95,8 @@ impl std::fmt::Display for Table {
 }
 
 fn f(name: &str, data_type: DataType, nullable: bool, doc: &str) -> Field {
-    Field::new(name, data_type, nullable).with_metadata(HashMap::from([(
-        META_DOC.to_owned(),
-        doc.to_owned(),
-    )]))
+    Field::new(name, data_type, nullable)
+        .with_metadata(HashMap::from([(META_DOC.to_owned(), doc.to_owned())]))
 }
 
 /// The Hugging Face `datasets` Image layout: `struct<bytes: binary, path: string>`.
@@ -105,91 +109,311 @@ pub(crate) fn image_type() -> DataType {
 
 pub(crate) fn sim_env_type() -> DataType {
     DataType::Struct(Fields::from(vec![
-        f("gravity_mps2", DataType::Float64, false, "Gravity magnitude, m/s²."),
-        f("terrain", DataType::Utf8, false, "Ground kind: plane, textured, dem, heightmap, procedural."),
-        f("sun_azimuth_rad", DataType::Float64, false, "Sun azimuth, radians from +x towards +y (world)."),
-        f("sun_elevation_rad", DataType::Float64, false, "Sun elevation above the horizon, radians."),
-        f("rock_count", DataType::UInt32, false, "Rocks scattered in the scene."),
+        f(
+            "gravity_mps2",
+            DataType::Float64,
+            false,
+            "Gravity magnitude, m/s².",
+        ),
+        f(
+            "terrain",
+            DataType::Utf8,
+            false,
+            "Ground kind: plane, textured, dem, heightmap, procedural.",
+        ),
+        f(
+            "sun_azimuth_rad",
+            DataType::Float64,
+            false,
+            "Sun azimuth, radians from +x towards +y (world).",
+        ),
+        f(
+            "sun_elevation_rad",
+            DataType::Float64,
+            false,
+            "Sun elevation above the horizon, radians.",
+        ),
+        f(
+            "rock_count",
+            DataType::UInt32,
+            false,
+            "Rocks scattered in the scene.",
+        ),
         f("seed", DataType::UInt64, false, "Seed of this scene."),
     ]))
 }
 
 pub(crate) fn trial_type() -> DataType {
     DataType::Struct(Fields::from(vec![
-        f("opening_m", DataType::Float64, false, "Gripper opening at closure, metres."),
-        f("grasp_depth_m", DataType::Float64, false, "Camera-z depth of the grasp target, metres."),
-        f("contact_left", DataType::Boolean, false, "Left pad touched the object."),
-        f("contact_right", DataType::Boolean, false, "Right pad touched the object."),
-        f("lifted_height_m", DataType::Float64, false, "Object height gain after the lift, metres."),
-        f("steps", DataType::UInt32, false, "Physics steps the trial took."),
+        f(
+            "opening_m",
+            DataType::Float64,
+            false,
+            "Gripper opening at closure, metres.",
+        ),
+        f(
+            "grasp_depth_m",
+            DataType::Float64,
+            false,
+            "Camera-z depth of the grasp target, metres.",
+        ),
+        f(
+            "contact_left",
+            DataType::Boolean,
+            false,
+            "Left pad touched the object.",
+        ),
+        f(
+            "contact_right",
+            DataType::Boolean,
+            false,
+            "Right pad touched the object.",
+        ),
+        f(
+            "lifted_height_m",
+            DataType::Float64,
+            false,
+            "Object height gain after the lift, metres.",
+        ),
+        f(
+            "steps",
+            DataType::UInt32,
+            false,
+            "Physics steps the trial took.",
+        ),
         f("seed", DataType::UInt64, false, "Seed of this trial."),
     ]))
 }
 
 fn rect_fields() -> Vec<Field> {
     vec![
-        f("x_px", DataType::Float64, false, "Rectangle centre column, pixels."),
-        f("y_px", DataType::Float64, false, "Rectangle centre row, pixels (y down)."),
-        f("width_px", DataType::Float64, false, "Gripper opening: length along the opening axis, pixels."),
-        f("jaw_px", DataType::Float64, false, "Finger-pad size: length across the opening axis, pixels."),
-        f("theta_rad", DataType::Float64, false, "Opening-axis angle from image +x, counter-clockwise on screen, radians in [-π/2, π/2)."),
+        f(
+            "x_px",
+            DataType::Float64,
+            false,
+            "Rectangle centre column, pixels.",
+        ),
+        f(
+            "y_px",
+            DataType::Float64,
+            false,
+            "Rectangle centre row, pixels (y down).",
+        ),
+        f(
+            "width_px",
+            DataType::Float64,
+            false,
+            "Gripper opening: length along the opening axis, pixels.",
+        ),
+        f(
+            "jaw_px",
+            DataType::Float64,
+            false,
+            "Finger-pad size: length across the opening axis, pixels.",
+        ),
+        f(
+            "theta_rad",
+            DataType::Float64,
+            false,
+            "Opening-axis angle from image +x, counter-clockwise on screen, radians in [-π/2, π/2).",
+        ),
     ]
 }
 
 fn scenes_fields() -> Vec<Field> {
     vec![
-        f("scene_id", DataType::Utf8, false, "Stable, content-derived id (hex of a BLAKE3 hash)."),
-        f("source", DataType::Utf8, false, "Where the view comes from: sim, cornell, jacquard, graspnet, …"),
-        f("object_id", DataType::Utf8, false, "Object identity, the unit of object-wise splits."),
+        f(
+            "scene_id",
+            DataType::Utf8,
+            false,
+            "Stable, content-derived id (hex of a BLAKE3 hash).",
+        ),
+        f(
+            "source",
+            DataType::Utf8,
+            false,
+            "Where the view comes from: sim, cornell, jacquard, graspnet, …",
+        ),
+        f(
+            "object_id",
+            DataType::Utf8,
+            false,
+            "Object identity, the unit of object-wise splits.",
+        ),
         f("width_px", DataType::UInt32, false, "Image width, pixels."),
-        f("height_px", DataType::UInt32, false, "Image height, pixels."),
-        f("rgb", image_type(), false, "Colour image: PNG bytes (and optional original path), the Hugging Face Image layout."),
-        f("mask", image_type(), true, "Object mask as an 8-bit grey PNG (0 = background), when known."),
-        f("depth_m", DataType::Binary, true, "Depth in metres: width_px×height_px little-endian float32, row-major; 0.0 = invalid."),
-        f("depth_kind", DataType::Utf8, true, "What depth measures: camera_z, range (distance from a centre), stereo (camera_z with holes)."),
-        f("fx", DataType::Float64, true, "Focal length along x, pixels."),
-        f("fy", DataType::Float64, true, "Focal length along y, pixels."),
-        f("cx", DataType::Float64, true, "Principal point column, pixels."),
-        f("cy", DataType::Float64, true, "Principal point row, pixels."),
+        f(
+            "height_px",
+            DataType::UInt32,
+            false,
+            "Image height, pixels.",
+        ),
+        f(
+            "rgb",
+            image_type(),
+            false,
+            "Colour image: PNG bytes (and optional original path), the Hugging Face Image layout.",
+        ),
+        f(
+            "mask",
+            image_type(),
+            true,
+            "Object mask as an 8-bit grey PNG (0 = background), when known.",
+        ),
+        f(
+            "depth_m",
+            DataType::Binary,
+            true,
+            "Depth in metres: width_px×height_px little-endian float32, row-major; 0.0 = invalid.",
+        ),
+        f(
+            "depth_kind",
+            DataType::Utf8,
+            true,
+            "What depth measures: camera_z, range (distance from a centre), stereo (camera_z with holes).",
+        ),
+        f(
+            "fx",
+            DataType::Float64,
+            true,
+            "Focal length along x, pixels.",
+        ),
+        f(
+            "fy",
+            DataType::Float64,
+            true,
+            "Focal length along y, pixels.",
+        ),
+        f(
+            "cx",
+            DataType::Float64,
+            true,
+            "Principal point column, pixels.",
+        ),
+        f(
+            "cy",
+            DataType::Float64,
+            true,
+            "Principal point row, pixels.",
+        ),
         f(
             "world_from_camera",
             DataType::FixedSizeList(Arc::new(Field::new("item", DataType::Float64, false)), 16),
             true,
             "Camera pose: 4×4 row-major transform from camera (x right, y down, z forward) to world, metres.",
         ),
-        f("source_path", DataType::Utf8, false, "Provenance: the original file or generator this view came from."),
-        f("sim", sim_env_type(), true, "Environment of a simulated scene."),
-        f("augment_of", DataType::Utf8, true, "For augmented copies: scene_id of the original."),
-        f("augment_params", DataType::Utf8, true, "For augmented copies: the transform's parameters as JSON."),
+        f(
+            "source_path",
+            DataType::Utf8,
+            false,
+            "Provenance: the original file or generator this view came from.",
+        ),
+        f(
+            "sim",
+            sim_env_type(),
+            true,
+            "Environment of a simulated scene.",
+        ),
+        f(
+            "augment_of",
+            DataType::Utf8,
+            true,
+            "For augmented copies: scene_id of the original.",
+        ),
+        f(
+            "augment_params",
+            DataType::Utf8,
+            true,
+            "For augmented copies: the transform's parameters as JSON.",
+        ),
     ]
 }
 
 fn grasps_fields() -> Vec<Field> {
     let mut v = vec![
-        f("scene_id", DataType::Utf8, false, "Scene this rectangle belongs to."),
-        f("grasp_index", DataType::UInt32, false, "Index of the rectangle within its scene."),
+        f(
+            "scene_id",
+            DataType::Utf8,
+            false,
+            "Scene this rectangle belongs to.",
+        ),
+        f(
+            "grasp_index",
+            DataType::UInt32,
+            false,
+            "Index of the rectangle within its scene.",
+        ),
     ];
     v.extend(rect_fields());
     v.extend([
-        f("success", DataType::Boolean, false, "Positive label or successful trial."),
-        f("label_source", DataType::Utf8, false, "Who labelled it: human, dataset, sim_trial."),
-        f("score", DataType::Float64, true, "Dataset quality score, when the dataset gives one."),
-        f("trial", trial_type(), true, "Simulator trial details (label_source = sim_trial)."),
+        f(
+            "success",
+            DataType::Boolean,
+            false,
+            "Positive label or successful trial.",
+        ),
+        f(
+            "label_source",
+            DataType::Utf8,
+            false,
+            "Who labelled it: human, dataset, sim_trial.",
+        ),
+        f(
+            "score",
+            DataType::Float64,
+            true,
+            "Dataset quality score, when the dataset gives one.",
+        ),
+        f(
+            "trial",
+            trial_type(),
+            true,
+            "Simulator trial details (label_source = sim_trial).",
+        ),
     ]);
     v
 }
 
 fn predictions_fields() -> Vec<Field> {
     let mut v = vec![
-        f("run_id", DataType::Utf8, false, "Training run (stage name and fingerprint)."),
-        f("phase", DataType::Utf8, false, "Training phase (e.g. head, full, finetune)."),
-        f("epoch", DataType::UInt32, false, "Epoch of the checkpoint that predicted."),
-        f("checkpoint", DataType::Utf8, false, "Which checkpoint: first, middle, last or best."),
+        f(
+            "run_id",
+            DataType::Utf8,
+            false,
+            "Training run (stage name and fingerprint).",
+        ),
+        f(
+            "phase",
+            DataType::Utf8,
+            false,
+            "Training phase (e.g. head, full, finetune).",
+        ),
+        f(
+            "epoch",
+            DataType::UInt32,
+            false,
+            "Epoch of the checkpoint that predicted.",
+        ),
+        f(
+            "checkpoint",
+            DataType::Utf8,
+            false,
+            "Which checkpoint: first, middle, last or best.",
+        ),
         f("subset", DataType::Utf8, false, "train, val or test."),
-        f("scene_id", DataType::Utf8, false, "Scene that was predicted."),
+        f(
+            "scene_id",
+            DataType::Utf8,
+            false,
+            "Scene that was predicted.",
+        ),
     ];
     v.extend(rect_fields());
-    v.push(f("score", DataType::Float64, true, "Model confidence, when it has one."));
+    v.push(f(
+        "score",
+        DataType::Float64,
+        true,
+        "Model confidence, when it has one.",
+    ));
     v
 }
 
@@ -200,33 +424,108 @@ fn metrics_fields() -> Vec<Field> {
         f("epoch", DataType::UInt32, false, "Epoch, from 0."),
         f("subset", DataType::Utf8, false, "train, val or test."),
         f("loss", DataType::Float64, true, "Mean training objective."),
-        f("mse", DataType::Float64, true, "Mean squared error on normalised targets."),
+        f(
+            "mse",
+            DataType::Float64,
+            true,
+            "Mean squared error on normalised targets.",
+        ),
         f("rmse", DataType::Float64, true, "Root of mse."),
-        f("mean_iou", DataType::Float64, true, "Mean best IoU of the top-1 prediction against all ground truths."),
-        f("mean_angle_err_deg", DataType::Float64, true, "Mean angle error of the top-1 prediction, degrees."),
-        f("accuracy", DataType::Float64, true, "Share of images correct at IoU > 0.25 and angle < 30°."),
-        f("lr", DataType::Float64, true, "Learning rate at the end of the epoch."),
-        f("seconds", DataType::Float64, true, "Wall time of the epoch, seconds."),
-        f("images_per_s", DataType::Float64, true, "Throughput, images per second."),
+        f(
+            "mean_iou",
+            DataType::Float64,
+            true,
+            "Mean best IoU of the top-1 prediction against all ground truths.",
+        ),
+        f(
+            "mean_angle_err_deg",
+            DataType::Float64,
+            true,
+            "Mean angle error of the top-1 prediction, degrees.",
+        ),
+        f(
+            "accuracy",
+            DataType::Float64,
+            true,
+            "Share of images correct at IoU > 0.25 and angle < 30°.",
+        ),
+        f(
+            "lr",
+            DataType::Float64,
+            true,
+            "Learning rate at the end of the epoch.",
+        ),
+        f(
+            "seconds",
+            DataType::Float64,
+            true,
+            "Wall time of the epoch, seconds.",
+        ),
+        f(
+            "images_per_s",
+            DataType::Float64,
+            true,
+            "Throughput, images per second.",
+        ),
     ]
 }
 
 fn runs_fields() -> Vec<Field> {
     let ts = DataType::Timestamp(TimeUnit::Microsecond, Some("UTC".into()));
     vec![
-        f("run_id", DataType::Utf8, false, "Unique id of this execution."),
-        f("pipeline", DataType::Utf8, false, "Path of the pipeline file."),
+        f(
+            "run_id",
+            DataType::Utf8,
+            false,
+            "Unique id of this execution.",
+        ),
+        f(
+            "pipeline",
+            DataType::Utf8,
+            false,
+            "Path of the pipeline file.",
+        ),
         f("stage", DataType::Utf8, false, "Stage name."),
         f("kind", DataType::Utf8, false, "Stage kind."),
-        f("fingerprint", DataType::Utf8, false, "Fingerprint of kind, params, inputs and engine version."),
-        f("params_json", DataType::Utf8, false, "Validated params as JSON."),
-        f("inputs_json", DataType::Utf8, false, "Input stage names and their fingerprints, as JSON."),
-        f("output_rows_json", DataType::Utf8, false, "Rows written per output table, as JSON."),
+        f(
+            "fingerprint",
+            DataType::Utf8,
+            false,
+            "Fingerprint of kind, params, inputs and engine version.",
+        ),
+        f(
+            "params_json",
+            DataType::Utf8,
+            false,
+            "Validated params as JSON.",
+        ),
+        f(
+            "inputs_json",
+            DataType::Utf8,
+            false,
+            "Input stage names and their fingerprints, as JSON.",
+        ),
+        f(
+            "output_rows_json",
+            DataType::Utf8,
+            false,
+            "Rows written per output table, as JSON.",
+        ),
         f("started_at", ts.clone(), false, "Start time, UTC."),
         f("ended_at", ts, false, "End time, UTC."),
         f("outcome", DataType::Utf8, false, "done, skipped, failed."),
-        f("error", DataType::Utf8, true, "The error chain when it failed."),
-        f("log_path", DataType::Utf8, false, "Log file of the execution, relative to the workspace."),
+        f(
+            "error",
+            DataType::Utf8,
+            true,
+            "The error chain when it failed.",
+        ),
+        f(
+            "log_path",
+            DataType::Utf8,
+            false,
+            "Log file of the execution, relative to the workspace.",
+        ),
         f("shard", DataType::Utf8, true, "I/N when run as a shard."),
     ]
 }
@@ -234,8 +533,18 @@ fn runs_fields() -> Vec<Field> {
 fn splits_fields() -> Vec<Field> {
     vec![
         f("scene_id", DataType::Utf8, false, "Scene."),
-        f("scheme", DataType::Utf8, false, "Split scheme: image_wise or object_wise, with k-fold or holdout."),
-        f("fold", DataType::UInt32, false, "Fold index (0 for a holdout)."),
+        f(
+            "scheme",
+            DataType::Utf8,
+            false,
+            "Split scheme: image_wise or object_wise, with k-fold or holdout.",
+        ),
+        f(
+            "fold",
+            DataType::UInt32,
+            false,
+            "Fold index (0 for a holdout).",
+        ),
         f("subset", DataType::Utf8, false, "train, val or test."),
     ]
 }

@@ -14,7 +14,7 @@ fn scene(i: u32) -> SceneRecord {
         width_px: 2,
         height_px: 1,
         rgb: Image::png(vec![137, 80, 78, 71, i as u8], Some(format!("/x/{i}.png"))),
-        mask: (i % 2 == 0).then(|| Image::png(vec![1, 2, 3], None)),
+        mask: i.is_multiple_of(2).then(|| Image::png(vec![1, 2, 3], None)),
         depth_m: Some(encode_depth_m(&[0.5, 0.0])),
         depth_kind: Some("camera_z".into()),
         fx: Some(615.0),
@@ -121,9 +121,17 @@ fn validation_names_the_column() {
     let batch = to_batch(&[scene(0)]).unwrap();
     // A grasps reader handed a scenes table.
     let err = validate_schema(Table::Grasps, batch.schema().as_ref()).unwrap_err();
-    assert_eq!(err.to_string(), "table `grasps`: column `grasp_index` is missing");
+    assert_eq!(
+        err.to_string(),
+        "table `grasps`: column `grasp_index` is missing"
+    );
 
-    let mut fields: Vec<_> = batch.schema().fields().iter().map(|f| f.as_ref().clone()).collect();
+    let mut fields: Vec<_> = batch
+        .schema()
+        .fields()
+        .iter()
+        .map(|f| f.as_ref().clone())
+        .collect();
     fields[3] = arrow::datatypes::Field::new("width_px", arrow::datatypes::DataType::Int64, false);
     let wrong = arrow::datatypes::Schema::new(fields);
     let err = validate_schema(Table::Scenes, &wrong).unwrap_err();

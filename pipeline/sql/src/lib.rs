@@ -12,7 +12,9 @@ use std::sync::Arc;
 use arrow::record_batch::RecordBatch;
 use datafusion::catalog::MemorySchemaProvider;
 use datafusion::datasource::file_format::parquet::ParquetFormat;
-use datafusion::datasource::listing::{ListingOptions, ListingTable, ListingTableConfig, ListingTableUrl};
+use datafusion::datasource::listing::{
+    ListingOptions, ListingTable, ListingTableConfig, ListingTableUrl,
+};
 use datafusion::error::DataFusionError;
 use datafusion::execution::context::SQLOptions;
 use datafusion::prelude::{SessionConfig, SessionContext};
@@ -62,7 +64,8 @@ async fn register_listing(
             ListingTableUrl::parse(s)
         })
         .collect::<Result<Vec<_>, _>>()?;
-    let mut config = ListingTableConfig::new_with_multi_paths(urls).with_listing_options(listing_options());
+    let mut config =
+        ListingTableConfig::new_with_multi_paths(urls).with_listing_options(listing_options());
     config = match Table::from_name(table) {
         Some(t) => config.with_schema(t.schema()),
         None => config.infer_schema(&ctx.state()).await?,
@@ -73,10 +76,14 @@ async fn register_listing(
 
 /// Registers every committed table of `workspace`: `<output>.<table>` for each stage output,
 /// `<table>` over every output that has it, and `runs` (lineage). Returns the names registered.
-pub async fn register_workspace(ctx: &SessionContext, workspace: &Workspace) -> Result<Vec<String>, SqlError> {
+pub async fn register_workspace(
+    ctx: &SessionContext,
+    workspace: &Workspace,
+) -> Result<Vec<String>, SqlError> {
     let catalog = ctx.catalog("grasp").expect("default catalog");
     let mut names = Vec::new();
-    let mut by_table: std::collections::BTreeMap<String, Vec<std::path::PathBuf>> = Default::default();
+    let mut by_table: std::collections::BTreeMap<String, Vec<std::path::PathBuf>> =
+        std::collections::BTreeMap::default();
     for (output, table, dir) in workspace.committed_tables()? {
         if catalog.schema(&output).is_none() {
             catalog.register_schema(&output, Arc::new(MemorySchemaProvider::new()))?;
@@ -96,7 +103,13 @@ pub async fn register_workspace(ctx: &SessionContext, workspace: &Workspace) -> 
         by_table.entry("runs".into()).or_default().push(runs);
     }
     for (table, dirs) in by_table {
-        register_listing(ctx, datafusion::common::TableReference::bare(table.as_str()), &table, &dirs).await?;
+        register_listing(
+            ctx,
+            datafusion::common::TableReference::bare(table.as_str()),
+            &table,
+            &dirs,
+        )
+        .await?;
         names.push(table);
     }
     names.sort();

@@ -49,14 +49,19 @@ impl RectIou {
 }
 
 fn float_arrays(args: &ScalarFunctionArgs) -> Result<(Vec<ArrayRef>, bool)> {
-    let all_scalar = args.args.iter().all(|a| matches!(a, ColumnarValue::Scalar(_)));
+    let all_scalar = args
+        .args
+        .iter()
+        .all(|a| matches!(a, ColumnarValue::Scalar(_)));
     Ok((ColumnarValue::values_to_arrays(&args.args)?, all_scalar))
 }
 
 fn finish(out: Float64Array, all_scalar: bool) -> Result<ColumnarValue> {
     let array: ArrayRef = Arc::new(out);
     if all_scalar {
-        Ok(ColumnarValue::Scalar(datafusion::scalar::ScalarValue::try_from_array(&array, 0)?))
+        Ok(ColumnarValue::Scalar(
+            datafusion::scalar::ScalarValue::try_from_array(&array, 0)?,
+        ))
     } else {
         Ok(ColumnarValue::Array(array))
     }
@@ -84,7 +89,7 @@ impl ScalarUDFImpl for RectIou {
             .iter()
             .map(|a| as_float64_array(a))
             .collect::<Result<Vec<&Float64Array>>>()?;
-        let n = cols.iter().map(|c| c.len()).max().unwrap_or(0);
+        let n = cols.iter().map(|c| Array::len(*c)).max().unwrap_or(0);
         let mut out = Float64Builder::with_capacity(n);
         let rect = |i: usize, o: usize| {
             GraspRect::new(
@@ -125,7 +130,7 @@ impl AngleDiffDeg {
 }
 
 impl ScalarUDFImpl for AngleDiffDeg {
-    fn name(&self) -> &str {
+    fn name(&self) -> &'static str {
         "angle_diff_deg"
     }
 

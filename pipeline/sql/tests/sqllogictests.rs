@@ -1,6 +1,12 @@
 //! Runs every `sql/**/*.slt` file of the repository against a grasp session (UDFs registered).
 //! The `.slt` files create their own fixture tables. `GRASP_SLT_COMPLETE=1` rewrites the files
 //! with the results the engine gives (review the diff before committing it).
+//!
+//! Extension: a line of a statement or query that reads `\include FILE` (FILE relative to
+//! `sql/`, e.g. `\include heatmap.sql`) is replaced by that file's text, with a trailing `;`
+//! removed, so a test can run a query file as it is, or wrap it in a CTE and check a few
+//! hand-computed rows: `WITH h AS (`, `\include heatmap.sql`, `) SELECT … FROM h WHERE …`
+//! on three lines. Includes do not nest.
 
 use std::path::{Path, PathBuf};
 
@@ -11,6 +17,36 @@ use sqllogictest::{DBOutput, DefaultColumnType};
 
 struct GraspDb {
     ctx: datafusion::prelude::SessionContext,
+    /// The `sql/` folder, against which `\include FILE` resolves.
+    root: PathBuf,
+}
+
+/// Replaces every `\include FILE` line by the text of `root/FILE` (trailing `;` removed).
+fn expand_includes(sql: &str, root: &Path) -> Result<String, DbError> {
+    let mut out = String::with_capacity(sql.len());
+    for line in sql.lines() {
+        if let Some(file) = line.trim().strip_prefix("\\include ") {
+            let path = root.join(file.trim());
+            let text = std::fs::read_to_string(&path)
+                .map_err(|e| DbError(format!("\\include {}: {e}", path.display())))?;
+            out.push_str(text.trim_end().trim_end_matches(';'));
+        } else {
+            out.push_str(line);
+        }
+        out.push('\n');
+    }
+    Ok(out)
+}
+
+/// Whether the statement is a query (ignoring leading `--` comment lines).
+fn is_query(sql: &str) -> bool {
+    let head = sql
+        .lines()
+        .map(str::trim_start)
+        .find(|l| !l.is_empty() && !l.starts_with("--"))
+        .unwrap_or_default()
+        .to_ascii_lowercase();
+    head.starts_with("select") || head.starts_with("with")
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -24,7 +60,11 @@ fn cell(array: &ArrayRef, row: usize) -> String {
     match array.data_type() {
         DataType::Float64 | DataType::Float32 => {
             let v = arrow::compute::cast(array, &DataType::Float64).unwrap();
-            let v = v.as_any().downcast_ref::<arrow::array::Float64Array>().unwrap().value(row);
+            let v = v
+                .as_any()
+                .downcast_ref::<arrow::array::Float64Array>()
+                .unwrap()
+                .value(row);
             let s = format!("{v:.6}");
             let s = s.trim_end_matches('0').trim_end_matches('.');
             if s == "-0" { "0".into() } else { s.to_owned() }
@@ -42,11 +82,18 @@ impl sqllogictest::AsyncDB for GraspDb {
     type ColumnType = DefaultColumnType;
 
     async fn run(&mut self, sql: &str) -> Result<DBOutput<DefaultColumnType>, DbError> {
-        let df = self.ctx.sql(sql).await.map_err(|e| DbError(e.strip_backtrace()))?;
-        let is_query = sql.trim_start().to_ascii_lowercase().starts_with("select")
-            || sql.trim_start().to_ascii_lowercase().starts_with("with");
+        let sql = expand_includes(sql, &self.root)?;
+        let df = self
+            .ctx
+            .sql(&sql)
+            .await
+            .map_err(|e| DbError(e.strip_backtrace()))?;
+        let is_query = is_query(&sql);
         let schema = df.schema().as_arrow().clone();
-        let batches = df.collect().await.map_err(|e| DbError(e.strip_backtrace()))?;
+        let batches = df
+            .collect()
+            .await
+            .map_err(|e| DbError(e.strip_backtrace()))?;
         if !is_query {
             return Ok(DBOutput::StatementComplete(0));
         }
@@ -70,7 +117,7 @@ impl sqllogictest::AsyncDB for GraspDb {
 
     async fn shutdown(&mut self) {}
 
-    fn engine_name(&self) -> &str {
+    fn engine_name(&self) -> &'static str {
         "grasp-datafusion"
     }
 }
@@ -96,10 +143,15 @@ async fn main() {
     let complete = std::env::var_os("GRASP_SLT_COMPLETE").is_some();
     let mut failed = 0usize;
     for file in &files {
-        let mut runner = sqllogictest::Runner::new(|| async {
-            Ok(GraspDb {
-                ctx: grasp_sql::session(),
-            })
+        let sql_root = root.clone();
+        let mut runner = sqllogictest::Runner::new(move || {
+            let root = sql_root.clone();
+            async move {
+                Ok(GraspDb {
+                    ctx: grasp_sql::session(),
+                    root,
+                })
+            }
         });
         runner.with_column_validator(sqllogictest::default_column_validator);
         let result = if complete {
@@ -114,7 +166,10 @@ async fn main() {
                 .await
                 .map_err(|e| e.to_string())
         } else {
-            runner.run_file_async(file).await.map_err(|e| e.display(false).to_string())
+            runner
+                .run_file_async(file)
+                .await
+                .map_err(|e| e.display(false).to_string())
         };
         match result {
             Ok(()) => println!("ok   {}", file.display()),

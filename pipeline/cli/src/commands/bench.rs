@@ -47,13 +47,21 @@ fn median(mut v: Vec<f64>) -> f64 {
 pub(crate) fn peak_rss_mib() -> Option<u64> {
     let status = std::fs::read_to_string("/proc/self/status").ok()?;
     let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
-    line.split_whitespace().nth(1)?.parse::<u64>().ok().map(|kb| kb / 1024)
+    line.split_whitespace()
+        .nth(1)?
+        .parse::<u64>()
+        .ok()
+        .map(|kb| kb / 1024)
 }
 
 pub fn bench(args: &BenchArgs) -> Result<()> {
     let mut out = std::io::stdout().lock();
     match &args.what {
-        BenchWhat::Iou { pairs, raster_pairs, repeats } => {
+        BenchWhat::Iou {
+            pairs,
+            raster_pairs,
+            repeats,
+        } => {
             let exact_pairs = grasp_geom::bench_pairs(*pairs, 42);
             let raster = grasp_geom::bench_pairs(*raster_pairs, 43);
             let mut exact_rates = Vec::new();
@@ -61,23 +69,43 @@ pub fn bench(args: &BenchArgs) -> Result<()> {
             let mut checksum = 0.0;
             for _ in 0..(*repeats).max(1) {
                 let t = Instant::now();
-                let s: f64 = exact_pairs.iter().map(|(a, b)| grasp_geom::iou_exact(a, b)).sum();
+                let s: f64 = exact_pairs
+                    .iter()
+                    .map(|(a, b)| grasp_geom::iou_exact(a, b))
+                    .sum();
                 exact_rates.push(exact_pairs.len() as f64 / t.elapsed().as_secs_f64());
                 checksum = std::hint::black_box(s);
                 let t = Instant::now();
-                let r: f64 = raster.iter().map(|(a, b)| grasp_geom::iou_raster(a, b, None)).sum();
+                let r: f64 = raster
+                    .iter()
+                    .map(|(a, b)| grasp_geom::iou_raster(a, b, None))
+                    .sum();
                 raster_rates.push(raster.len() as f64 / t.elapsed().as_secs_f64());
                 std::hint::black_box(r);
             }
-            writeln!(out, "mean exact IoU over {} pairs: {:.5}", exact_pairs.len(), checksum / exact_pairs.len() as f64)?;
+            writeln!(
+                out,
+                "mean exact IoU over {} pairs: {:.5}",
+                exact_pairs.len(),
+                checksum / exact_pairs.len() as f64
+            )?;
             writeln!(out, "iou_raster: {:.0} pairs per s", median(raster_rates))?;
             writeln!(out, "iou_exact: {:.0} pairs per s", median(exact_rates))?;
         }
         BenchWhat::Ingest { root, repeats } => {
-            let root = root.clone().unwrap_or_else(|| crate::sample_data_dir().join("jacquard/Jacquard_Samples/Samples"));
+            let root = root.clone().unwrap_or_else(|| {
+                crate::sample_data_dir().join("jacquard/Jacquard_Samples/Samples")
+            });
             let threads = rayon::current_num_threads();
-            let r = grasp_ingest::bench_jacquard(&root, *repeats).with_context(|| format!("ingesting {}", root.display()))?;
-            writeln!(out, "{} views in {:.2} s on {threads} threads; peak RSS {} MiB", r.views, r.seconds, peak_rss_mib().unwrap_or(0))?;
+            let r = grasp_ingest::bench_jacquard(&root, *repeats)
+                .with_context(|| format!("ingesting {}", root.display()))?;
+            writeln!(
+                out,
+                "{} views in {:.2} s on {threads} threads; peak RSS {} MiB",
+                r.views,
+                r.seconds,
+                peak_rss_mib().unwrap_or(0)
+            )?;
             writeln!(out, "ingest: {:.1} views per s", r.views_per_s())?;
         }
     }

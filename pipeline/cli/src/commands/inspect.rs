@@ -21,9 +21,15 @@ pub struct InspectArgs {
 fn resolve(args: &InspectArgs) -> Result<(PathBuf, Table)> {
     let path = PathBuf::from(&args.table);
     if path.is_dir() {
-        let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        let name = path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
         let table = Table::from_name(&name).with_context(|| {
-            format!("{}: the folder name is not a table name (scenes, grasps, …)", path.display())
+            format!(
+                "{}: the folder name is not a table name (scenes, grasps, …)",
+                path.display()
+            )
         })?;
         return Ok((path, table));
     }
@@ -40,10 +46,17 @@ fn resolve(args: &InspectArgs) -> Result<(PathBuf, Table)> {
         .collect();
     match found.as_slice() {
         [(_, _, dir)] => Ok((dir.clone(), t)),
-        [] => bail!("no committed table `{}` in workspace {}", args.table, args.workspace.display()),
+        [] => bail!(
+            "no committed table `{}` in workspace {}",
+            args.table,
+            args.workspace.display()
+        ),
         many => bail!(
             "`{table}` is written by several stages ({}): name one as <stage>.{table}",
-            many.iter().map(|(s, _, _)| s.as_str()).collect::<Vec<_>>().join(", ")
+            many.iter()
+                .map(|(s, _, _)| s.as_str())
+                .collect::<Vec<_>>()
+                .join(", ")
         ),
     }
 }
@@ -53,10 +66,21 @@ pub fn inspect(args: &InspectArgs) -> Result<()> {
     let rows = grasp_io::row_count(&dir)?;
     let parts = grasp_io::list_parts(&dir)?;
     let mut out = std::io::stdout().lock();
-    writeln!(out, "table:  {table}\nfolder: {}\nparts:  {}\nrows:   {rows}\n", dir.display(), parts.len())?;
-    writeln!(out, "{:<20} {:<44} {}", "column", "type", "nullable")?;
+    writeln!(
+        out,
+        "table:  {table}\nfolder: {}\nparts:  {}\nrows:   {rows}\n",
+        dir.display(),
+        parts.len()
+    )?;
+    writeln!(out, "{:<20} {:<44} nullable", "column", "type")?;
     for f in table.schema().fields() {
-        writeln!(out, "{:<20} {:<44} {}", f.name(), f.data_type().to_string(), f.is_nullable())?;
+        writeln!(
+            out,
+            "{:<20} {:<44} {}",
+            f.name(),
+            grasp_schema::type_text(f.data_type()),
+            f.is_nullable()
+        )?;
     }
     let mut shown = Vec::new();
     let mut left = args.rows;
@@ -70,35 +94,65 @@ pub fn inspect(args: &InspectArgs) -> Result<()> {
         left -= take;
     }
     if !shown.is_empty() {
-        writeln!(out, "\n{}", arrow::util::pretty::pretty_format_batches(&shown)?)?;
+        writeln!(
+            out,
+            "\n{}",
+            arrow::util::pretty::pretty_format_batches(&shown)?
+        )?;
     }
     Ok(())
 }
 
 /// Replaces binary and image columns by their byte sizes, so rows fit on a screen.
-fn summarise_binary(batch: &arrow::record_batch::RecordBatch) -> Result<arrow::record_batch::RecordBatch> {
+fn summarise_binary(
+    batch: &arrow::record_batch::RecordBatch,
+) -> Result<arrow::record_batch::RecordBatch> {
     use arrow::array::{Array, ArrayRef, BinaryArray, StringArray, StructArray};
     use std::sync::Arc;
     let mut fields = Vec::new();
     let mut cols: Vec<ArrayRef> = Vec::new();
     for (f, c) in batch.schema().fields().iter().zip(batch.columns()) {
         let bytes_of = |a: &BinaryArray| -> ArrayRef {
-            Arc::new(StringArray::from_iter((0..a.len()).map(|i| a.is_valid(i).then(|| format!("<{} bytes>", a.value(i).len())))))
+            Arc::new(
+                (0..a.len())
+                    .map(|i| a.is_valid(i).then(|| format!("<{} bytes>", a.value(i).len())))
+                    .collect::<StringArray>(),
+            )
         };
         if let Some(b) = c.as_any().downcast_ref::<BinaryArray>() {
-            fields.push(arrow::datatypes::Field::new(f.name(), arrow::datatypes::DataType::Utf8, true));
+            fields.push(arrow::datatypes::Field::new(
+                f.name(),
+                arrow::datatypes::DataType::Utf8,
+                true,
+            ));
             cols.push(bytes_of(b));
         } else if let Some(s) = c.as_any().downcast_ref::<StructArray>()
-            && let Some(b) = s.column_by_name("bytes").and_then(|b| b.as_any().downcast_ref::<BinaryArray>())
+            && let Some(b) = s
+                .column_by_name("bytes")
+                .and_then(|b| b.as_any().downcast_ref::<BinaryArray>())
         {
-            fields.push(arrow::datatypes::Field::new(f.name(), arrow::datatypes::DataType::Utf8, true));
+            fields.push(arrow::datatypes::Field::new(
+                f.name(),
+                arrow::datatypes::DataType::Utf8,
+                true,
+            ));
             let sizes = bytes_of(b);
-            let sizes = sizes.as_any().downcast_ref::<StringArray>().expect("strings");
-            cols.push(Arc::new(StringArray::from_iter((0..s.len()).map(|i| s.is_valid(i).then(|| sizes.value(i).to_owned())))));
+            let sizes = sizes
+                .as_any()
+                .downcast_ref::<StringArray>()
+                .expect("strings");
+            cols.push(Arc::new(
+                (0..s.len())
+                    .map(|i| s.is_valid(i).then(|| sizes.value(i).to_owned()))
+                    .collect::<StringArray>(),
+            ));
         } else {
             fields.push(f.as_ref().clone());
             cols.push(c.clone());
         }
     }
-    Ok(arrow::record_batch::RecordBatch::try_new(Arc::new(arrow::datatypes::Schema::new(fields)), cols)?)
+    Ok(arrow::record_batch::RecordBatch::try_new(
+        Arc::new(arrow::datatypes::Schema::new(fields)),
+        cols,
+    )?)
 }

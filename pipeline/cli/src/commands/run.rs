@@ -39,7 +39,7 @@ pub struct StatusArgs {
     pub pipeline: PathBuf,
 }
 
-fn load(path: &PathBuf) -> Result<Plan> {
+fn load(path: &std::path::Path) -> Result<Plan> {
     Ok(Plan::load(path, &crate::kinds::registry())?)
 }
 
@@ -88,7 +88,13 @@ pub fn status(args: &StatusArgs) -> Result<()> {
 pub fn kinds() -> Result<()> {
     let mut out = std::io::stdout().lock();
     for k in crate::kinds::registry().kinds() {
-        writeln!(out, "{:<10} {}{}", k.kind(), k.describe(), if k.shardable() { " (shardable)" } else { "" })?;
+        writeln!(
+            out,
+            "{:<10} {}{}",
+            k.kind(),
+            k.describe(),
+            if k.shardable() { " (shardable)" } else { "" }
+        )?;
     }
     Ok(())
 }

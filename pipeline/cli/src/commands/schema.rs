@@ -20,11 +20,15 @@ pub struct SchemaArgs {
 
 /// Every generated file of the `schemas/` folder: (file name, contents).
 pub fn generated_files() -> Vec<(String, String)> {
-    let mut files: Vec<(String, String)> =
-        Table::ALL.iter().map(|t| (format!("{}.json", t.name()), grasp_schema::schema_json(*t))).collect();
+    let mut files: Vec<(String, String)> = Table::ALL
+        .iter()
+        .map(|t| (format!("{}.json", t.name()), grasp_schema::schema_json(*t)))
+        .collect();
     files.push(("README.md".into(), grasp_schema::readme_markdown()));
-    let mut pipeline =
-        serde_json::to_string_pretty(&grasp_engine::spec::pipeline_json_schema(&crate::kinds::registry())).expect("json");
+    let mut pipeline = serde_json::to_string_pretty(&grasp_engine::spec::pipeline_json_schema(
+        &crate::kinds::registry(),
+    ))
+    .expect("json");
     pipeline.push('\n');
     files.push(("pipeline.schema.json".into(), pipeline));
     files
@@ -34,7 +38,9 @@ pub fn generated_files() -> Vec<(String, String)> {
 pub fn stale_files(dir: &Path) -> Vec<String> {
     generated_files()
         .into_iter()
-        .filter(|(name, text)| std::fs::read_to_string(dir.join(name)).ok().as_deref() != Some(text.as_str()))
+        .filter(|(name, text)| {
+            std::fs::read_to_string(dir.join(name)).ok().as_deref() != Some(text.as_str())
+        })
         .map(|(name, _)| name)
         .collect()
 }
@@ -65,7 +71,11 @@ pub fn schema(args: &SchemaArgs) -> Result<()> {
             let t = Table::from_name(name).with_context(|| {
                 format!(
                     "unknown table `{name}` (tables: {})",
-                    Table::ALL.iter().map(|t| t.name()).collect::<Vec<_>>().join(", ")
+                    Table::ALL
+                        .iter()
+                        .map(|t| t.name())
+                        .collect::<Vec<_>>()
+                        .join(", ")
                 )
             })?;
             out.write_all(grasp_schema::schema_json(t).as_bytes())?;

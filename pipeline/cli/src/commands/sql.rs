@@ -42,7 +42,9 @@ pub struct SqlArgs {
 fn substitute(query: &str, params: &[String]) -> Result<String> {
     let mut q = query.to_owned();
     for p in params {
-        let (k, v) = p.split_once('=').with_context(|| format!("--param `{p}`: expected NAME=VALUE"))?;
+        let (k, v) = p
+            .split_once('=')
+            .with_context(|| format!("--param `{p}`: expected NAME=VALUE"))?;
         q = q.replace(&format!("${{{k}}}"), v);
     }
     if let Some(start) = q.find("${") {
@@ -55,14 +57,21 @@ fn substitute(query: &str, params: &[String]) -> Result<String> {
 pub fn sql(args: &SqlArgs) -> Result<()> {
     let text = match (&args.query, &args.file) {
         (Some(q), _) => q.clone(),
-        (None, Some(f)) => std::fs::read_to_string(f).with_context(|| format!("reading {}", f.display()))?,
+        (None, Some(f)) => {
+            std::fs::read_to_string(f).with_context(|| format!("reading {}", f.display()))?
+        }
         (None, None) => unreachable!("clap requires one"),
     };
     let query = substitute(&text, &args.param)?;
     if !args.workspace.is_dir() {
-        bail!("workspace {} does not exist (run a pipeline first, or pass --workspace)", args.workspace.display());
+        bail!(
+            "workspace {} does not exist (run a pipeline first, or pass --workspace)",
+            args.workspace.display()
+        );
     }
-    let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()?;
     let batches = rt.block_on(async {
         let ctx = grasp_sql::session();
         grasp_sql::register_workspace(&ctx, &grasp_io::Workspace::new(&args.workspace)).await?;
@@ -71,7 +80,11 @@ pub fn sql(args: &SqlArgs) -> Result<()> {
     write_batches(&batches, args.format, args.output.as_deref())
 }
 
-pub fn write_batches(batches: &[RecordBatch], format: OutputFormat, output: Option<&std::path::Path>) -> Result<()> {
+pub fn write_batches(
+    batches: &[RecordBatch],
+    format: OutputFormat,
+    output: Option<&std::path::Path>,
+) -> Result<()> {
     let mut buf: Vec<u8> = Vec::new();
     match format {
         OutputFormat::Table => {
@@ -79,7 +92,9 @@ pub fn write_batches(batches: &[RecordBatch], format: OutputFormat, output: Opti
             writeln!(buf, "{t}")?;
         }
         OutputFormat::Csv => {
-            let mut w = arrow::csv::WriterBuilder::new().with_header(true).build(&mut buf);
+            let mut w = arrow::csv::WriterBuilder::new()
+                .with_header(true)
+                .build(&mut buf);
             for b in batches {
                 w.write(b)?;
             }
@@ -92,8 +107,13 @@ pub fn write_batches(batches: &[RecordBatch], format: OutputFormat, output: Opti
             w.finish()?;
         }
         OutputFormat::Parquet => {
-            let Some(path) = output else { bail!("--format parquet needs --output FILE") };
-            let schema = batches.first().map_or_else(|| std::sync::Arc::new(arrow::datatypes::Schema::empty()), RecordBatch::schema);
+            let Some(path) = output else {
+                bail!("--format parquet needs --output FILE")
+            };
+            let schema = batches.first().map_or_else(
+                || std::sync::Arc::new(arrow::datatypes::Schema::empty()),
+                RecordBatch::schema,
+            );
             let mut pw = parquet::arrow::ArrowWriter::try_new(&mut buf, schema, None)?;
             for b in batches {
                 pw.write(b)?;

@@ -1,0 +1,162 @@
+//! The `grasp` binary end to end: help text, schema check, a pipeline over the real samples,
+//! SQL and inspect over its workspace, error messages, determinism across thread counts.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn grasp() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_grasp"));
+    c.env_remove("GRASP_LOG").env("NO_COLOR", "1");
+    c
+}
+
+fn run_ok(c: &mut Command) -> Output {
+    let out = c.output().unwrap();
+    assert!(
+        out.status.success(),
+        "{c:?} failed: {}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+fn stdout(out: &Output) -> String {
+    String::from_utf8(out.stdout.clone()).unwrap()
+}
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+/// The real sample data: `$GRASP_SAMPLE_DATA` or `../shared/data` beside the repository.
+/// Missing data fails under CI and skips (with a notice) elsewhere.
+fn sample_data() -> Option<PathBuf> {
+    let dir = std::env::var_os("GRASP_SAMPLE_DATA").map_or_else(|| repo().join("../shared/data"), PathBuf::from);
+    if dir.join("jacquard").is_dir() {
+        return Some(dir.canonicalize().unwrap());
+    }
+    assert!(std::env::var_os("CI").is_none(), "sample data missing at {} (set GRASP_SAMPLE_DATA)", dir.display());
+    eprintln!("NOTICE: sample data missing at {}; skipping", dir.display());
+    None
+}
+
+#[test]
+fn help_texts() {
+    insta::assert_snapshot!("help", stdout(&run_ok(grasp().arg("--help"))));
+    insta::assert_snapshot!("run_help", stdout(&run_ok(grasp().args(["run", "--help"]))));
+    insta::assert_snapshot!("kinds", stdout(&run_ok(grasp().arg("kinds"))));
+}
+
+/// `schemas/` must be what the code generates: `grasp schema --write schemas` updates it.
+#[test]
+fn committed_schemas_are_up_to_date() {
+    let out = grasp().args(["schema", "--check"]).arg(repo().join("schemas")).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let json = stdout(&run_ok(grasp().args(["schema", "grasps"])));
+    assert!(json.contains("\"theta_rad\""), "{json}");
+}
+
+fn pipeline(dir: &Path, data: &Path) -> PathBuf {
+    let yaml = format!(
+        "workspace: ws\nstages:\n  jacquard: {{ kind: ingest, params: {{ format: jacquard, root: {j} }} }}\n  cornell: {{ kind: ingest, params: {{ format: cornell, root: {c} }} }}\n  splits: {{ kind: split, inputs: [jacquard, cornell], params: {{ k: 3, seed: 1 }} }}\n",
+        j = data.join("jacquard").display(),
+        c = data.join("cornell").display()
+    );
+    let p = dir.join("pipeline.yaml");
+    std::fs::write(&p, yaml).unwrap();
+    p
+}
+
+#[test]
+fn a_pipeline_runs_skips_and_answers_sql() {
+    let Some(data) = sample_data() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let p = pipeline(dir.path(), &data);
+    let first = stdout(&run_ok(grasp().arg("run").arg(&p)));
+    assert!(first.contains("jacquard  ingest  done    grasps=2172 scenes=18"), "{first}");
+    let second = stdout(&run_ok(grasp().arg("run").arg(&p)));
+    assert_eq!(second.matches("skipped").count(), 3, "{second}");
+    let status = stdout(&run_ok(grasp().arg("status").arg(&p)));
+    assert_eq!(status.matches("fresh").count(), 3, "{status}");
+
+    let ws = dir.path().join("ws");
+    let q = |sql: &str, format: &str| {
+        stdout(&run_ok(grasp().args(["sql", "--format", format, "-w"]).arg(&ws).arg(sql)))
+    };
+    insta::assert_snapshot!(
+        "sql_counts",
+        q("SELECT s.source, count(DISTINCT s.scene_id) AS scenes, count(g.scene_id) AS grasps FROM scenes s LEFT JOIN grasps g USING (scene_id) GROUP BY s.source ORDER BY s.source", "table")
+    );
+    // Object-wise folds never put an object in two subsets of one fold.
+    let leaks = q("SELECT count(*) AS n FROM (SELECT sp.fold, s.object_id FROM splits sp JOIN scenes s USING (scene_id) GROUP BY sp.fold, s.object_id HAVING count(DISTINCT sp.subset) > 1)", "csv");
+    assert_eq!(leaks, "n\n0\n");
+    let csv = q("SELECT stage, outcome FROM runs ORDER BY stage, outcome", "csv");
+    assert_eq!(csv.lines().count(), 7, "{csv}");
+    let json = q("SELECT grasp_iou(x_px, y_px, width_px, jaw_px, theta_rad, x_px, y_px, width_px, jaw_px, theta_rad) AS iou FROM jacquard.grasps LIMIT 1", "json");
+    assert_eq!(json.trim(), r#"{"iou":1.0}"#);
+
+    let out = grasp().args(["sql", "-w"]).arg(&ws).arg("DELETE FROM scenes").output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("grasp sql is read-only"), "{}", String::from_utf8_lossy(&out.stderr));
+
+    let inspect = stdout(&run_ok(grasp().args(["inspect", "-n", "1", "-w"]).arg(&ws).arg("jacquard.grasps")));
+    assert!(inspect.contains("rows:   2172"), "{inspect}");
+    assert!(inspect.contains("theta_rad"), "{inspect}");
+}
+
+#[test]
+fn same_seed_same_bytes_whatever_the_thread_count() {
+    let Some(data) = sample_data() else { return };
+    let mut digests = Vec::new();
+    for threads in ["1", "2"] {
+        let dir = tempfile::tempdir().unwrap();
+        let p = pipeline(dir.path(), &data);
+        run_ok(grasp().arg("run").arg(&p).env("RAYON_NUM_THREADS", threads));
+        // Every Parquet part of every committed table, by path relative to its version folder.
+        let mut files = Vec::new();
+        let stages = dir.path().join("ws/stages");
+        for stage in std::fs::read_dir(&stages).unwrap().flatten() {
+            for version in std::fs::read_dir(stage.path()).unwrap().flatten().filter(|e| e.path().is_dir()) {
+                for table in std::fs::read_dir(version.path()).unwrap().flatten().filter(|e| e.path().is_dir()) {
+                    for part in std::fs::read_dir(table.path()).unwrap().flatten() {
+                        let rel = format!(
+                            "{}/{}/{}",
+                            stage.file_name().to_string_lossy(),
+                            table.file_name().to_string_lossy(),
+                            part.file_name().to_string_lossy()
+                        );
+                        files.push((rel, std::fs::read(part.path()).unwrap()));
+                    }
+                }
+            }
+        }
+        files.sort();
+        assert!(files.len() >= 5, "{:?}", files.iter().map(|f| &f.0).collect::<Vec<_>>());
+        digests.push(files);
+    }
+    assert_eq!(digests[0].len(), digests[1].len());
+    for (a, b) in digests[0].iter().zip(&digests[1]) {
+        assert_eq!(a.0, b.0);
+        assert!(a.1 == b.1, "{} differs between 1 and 2 threads", a.0);
+    }
+}
+
+#[test]
+fn bad_pipelines_and_missing_files_get_clear_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("bad.yaml");
+    std::fs::write(&p, "workspace: ws\nstages:\n  a:\n    kind: ingest\n    params: { format: jaquard, root: x }\n").unwrap();
+    let out = grasp().current_dir(dir.path()).args(["run", "bad.yaml"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    insta::assert_snapshot!("bad_format", String::from_utf8_lossy(&out.stderr));
+    let out = grasp().current_dir(dir.path()).args(["run", "missing.yaml"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    insta::assert_snapshot!("missing_file", String::from_utf8_lossy(&out.stderr));
+    // A dataset root that does not exist fails the stage, naming the folder.
+    std::fs::write(&p, "workspace: ws\nstages:\n  a: { kind: ingest, params: { format: cornell, root: nowhere } }\n").unwrap();
+    let out = grasp().current_dir(dir.path()).args(["--quiet", "run", "bad.yaml"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("stages failed: a:") && err.contains("nowhere"), "{err}");
+}
