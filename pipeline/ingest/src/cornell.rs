@@ -33,7 +33,7 @@ use std::path::{Path, PathBuf};
 
 use grasp_schema::{Image, encode_depth_m};
 
-use crate::rect::{Rect5, from_cornell};
+use crate::rect::{GraspRect, from_cornell};
 use crate::{
     Background, Decoded, Format, IngestError, IngestItem, IngestOptions, raster, rel_string, walk,
 };
@@ -162,7 +162,7 @@ pub(crate) fn list(root: &Path, options: &IngestOptions) -> Result<Listing, Inge
 /// Returns the rectangles in file order and the number dropped for a non-finite vertex.
 /// Errors (naming `path` and the line): a line that is not two numbers, or a last rectangle
 /// with fewer than 4 vertex lines.
-pub fn parse_rectangles(path: &Path, text: &str) -> Result<(Vec<Rect5>, usize), IngestError> {
+pub fn parse_rectangles(path: &Path, text: &str) -> Result<(Vec<GraspRect>, usize), IngestError> {
     let lines: Vec<(usize, &str)> = text
         .lines()
         .enumerate()
@@ -354,7 +354,7 @@ pub(crate) fn decode(
         None
     };
 
-    let mut labelled: Vec<(Rect5, bool, Option<f64>)> = Vec::new();
+    let mut labelled: Vec<(GraspRect, bool, Option<f64>)> = Vec::new();
     for (suffix, success) in [("cpos", true), ("cneg", false)] {
         let path = dir.join(format!("{}{suffix}.txt", item.id));
         if path.is_file() {
@@ -436,10 +436,10 @@ mod tests {
         let (r, dropped) = parse_rectangles(Path::new("x"), text).unwrap();
         assert_eq!(dropped, 0);
         let r = r[0];
-        assert_eq!((r.x, r.y), (120.0, 190.0));
-        assert!((r.width - 1800f64.sqrt()).abs() < 1e-12);
-        assert!((r.jaw - 200f64.sqrt()).abs() < 1e-12);
-        assert!((r.theta - std::f64::consts::FRAC_PI_4).abs() < 1e-12);
+        assert_eq!((r.x_px, r.y_px), (120.0, 190.0));
+        assert!((r.width_px - 1800f64.sqrt()).abs() < 1e-12);
+        assert!((r.jaw_px - 200f64.sqrt()).abs() < 1e-12);
+        assert!((r.theta_rad - std::f64::consts::FRAC_PI_4).abs() < 1e-12);
     }
 
     #[test]

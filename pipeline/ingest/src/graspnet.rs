@@ -37,7 +37,7 @@ use image::DynamicImage;
 use ndarray::ArrayD;
 use ndarray_npy::ReadNpyExt;
 
-use crate::rect::{Rect5, from_graspnet};
+use crate::rect::{GraspRect, from_graspnet};
 use crate::{
     Background, ColorSpace, Decoded, Format, IngestError, IngestItem, IngestOptions, color, raster,
     rel_string, walk,
@@ -200,7 +200,7 @@ fn read_npy_f64(path: &Path) -> Result<(Vec<usize>, Vec<f64>), IngestError> {
 
 /// One row of a `rect/NNNN.npy` file: the rectangle, its score and its object id, or `None`
 /// when the row has a non-finite value.
-pub type RectRow = Option<(Rect5, f64, f64)>;
+pub type RectRow = Option<(GraspRect, f64, f64)>;
 
 /// Reads a `rect/NNNN.npy` file: rows of (centre x, y, open x, y, height, score, object id).
 /// Returns, per row, the rectangle, the score and the object id (`None` when the row has a
@@ -538,7 +538,7 @@ fn decode_original(
     }
 
     let labels = labels.expect("objects come from the labels");
-    let mut per_object: Vec<Vec<(Rect5, bool, Option<f64>)>> = vec![Vec::new(); objects.len()];
+    let mut per_object: Vec<Vec<(GraspRect, bool, Option<f64>)>> = vec![Vec::new(); objects.len()];
     for row in rects {
         let Some((r, score, object)) = row else {
             out.skipped_rectangles += 1;

@@ -25,7 +25,7 @@ use std::path::{Path, PathBuf};
 
 use grasp_schema::{Image, encode_depth_m};
 
-use crate::rect::{Rect5, from_jacquard};
+use crate::rect::{GraspRect, from_jacquard};
 use crate::{
     Background, Decoded, Format, IngestError, IngestItem, IngestOptions, JacquardDepth, raster,
     rel_string, walk,
@@ -82,7 +82,7 @@ pub(crate) fn list(root: &Path) -> Result<Vec<View>, IngestError> {
 /// Parses a `_grasps.txt` file: one `x;y;theta;w;h` per line (blank lines ignored, `\r`
 /// trimmed). Returns the rectangles in file order and the number of lines dropped for a
 /// non-finite value. A line that is not five numbers is an error naming `path` and the line.
-pub fn parse_grasps(path: &Path, text: &str) -> Result<(Vec<Rect5>, usize), IngestError> {
+pub fn parse_grasps(path: &Path, text: &str) -> Result<(Vec<GraspRect>, usize), IngestError> {
     let mut rects = Vec::new();
     let mut dropped = 0;
     for (i, line) in text.lines().enumerate() {
@@ -193,7 +193,7 @@ pub(crate) fn decode(view: &View, options: &IngestOptions) -> Result<Decoded, In
         scene.depth_m = Some(encode_depth_m(&d));
         scene.depth_kind = Some(depth_kind.to_owned());
     }
-    let labelled: Vec<(Rect5, bool, Option<f64>)> =
+    let labelled: Vec<(GraspRect, bool, Option<f64>)> =
         rects.into_iter().map(|r| (r, true, None)).collect();
     let grasps = crate::grasp_records(&scene_id, &labelled, "dataset");
     out.items.push(IngestItem { scene, grasps });
@@ -221,11 +221,16 @@ mod tests {
         assert_eq!(dropped, 1);
         assert_eq!(rects.len(), 2);
         assert_eq!(
-            (rects[0].x, rects[0].y, rects[0].width, rects[0].jaw),
+            (
+                rects[0].x_px,
+                rects[0].y_px,
+                rects[0].width_px,
+                rects[0].jaw_px
+            ),
             (470.14815, 253.89551, 25.5, 25.6211)
         );
-        assert!((rects[0].theta + 68.2615f64.to_radians()).abs() < 1e-12);
-        assert!((rects[1].theta - 30f64.to_radians()).abs() < 1e-12);
+        assert!((rects[0].theta_rad + 68.2615f64.to_radians()).abs() < 1e-12);
+        assert!((rects[1].theta_rad - 30f64.to_radians()).abs() < 1e-12);
 
         let err = parse_grasps(p, "1;2;3;4;5\n1;2;3;4\n").unwrap_err();
         assert_eq!(err.line(), Some(2));

@@ -462,7 +462,7 @@ pub(crate) fn base_scene(
 /// The grasp records of a scene, `grasp_index` in the given order.
 pub(crate) fn grasp_records(
     scene_id: &str,
-    rects: &[(rect::Rect5, bool, Option<f64>)],
+    rects: &[(rect::GraspRect, bool, Option<f64>)],
     label_source: &str,
 ) -> Vec<GraspRecord> {
     rects
@@ -471,11 +471,11 @@ pub(crate) fn grasp_records(
         .map(|(i, (r, success, score))| GraspRecord {
             scene_id: scene_id.to_owned(),
             grasp_index: u32::try_from(i).expect("fewer than 2^32 grasps per scene"),
-            x_px: r.x,
-            y_px: r.y,
-            width_px: r.width,
-            jaw_px: r.jaw,
-            theta_rad: r.theta,
+            x_px: r.x_px,
+            y_px: r.y_px,
+            width_px: r.width_px,
+            jaw_px: r.jaw_px,
+            theta_rad: r.theta_rad,
             success: *success,
             label_source: label_source.to_owned(),
             score: *score,

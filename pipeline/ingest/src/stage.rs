@@ -53,7 +53,8 @@ impl IngestParams {
         let options = IngestOptions {
             background: Background::from_str(&self.background).map_err(|e| e.to_string())?,
             color_space: ColorSpace::from_str(&self.color_space).map_err(|e| e.to_string())?,
-            jacquard_depth: JacquardDepth::from_str(&self.jacquard_depth).map_err(|e| e.to_string())?,
+            jacquard_depth: JacquardDepth::from_str(&self.jacquard_depth)
+                .map_err(|e| e.to_string())?,
             batch_size: self.batch_size.max(1),
         };
         Ok((format, options))
@@ -72,7 +73,11 @@ impl StageKind for IngestStage {
         "read a public grasp dataset (cornell, jacquard, graspnet) into scenes and grasps"
     }
 
-    fn validate(&self, params: &IngestParams, _inputs: &BTreeMap<String, String>) -> Result<(), String> {
+    fn validate(
+        &self,
+        params: &IngestParams,
+        _inputs: &BTreeMap<String, String>,
+    ) -> Result<(), String> {
         params.options().map(|_| ())
     }
 
@@ -89,8 +94,13 @@ impl StageKind for IngestStage {
         let mut io_error = None;
         let summary = ingest(format, &root, &options, &mut |chunk| {
             let s: Vec<_> = chunk.iter().map(|i| i.scene.clone()).collect();
-            let g: Vec<_> = chunk.iter().flat_map(|i| i.grasps.iter().cloned()).collect();
-            let r = scenes.write_records(&s).and_then(|()| grasps.write_records(&g));
+            let g: Vec<_> = chunk
+                .iter()
+                .flat_map(|i| i.grasps.iter().cloned())
+                .collect();
+            let r = scenes
+                .write_records(&s)
+                .and_then(|()| grasps.write_records(&g));
             bar.inc(chunk.len() as u64);
             if let Err(e) = r {
                 let msg = e.to_string();
@@ -133,7 +143,9 @@ impl StageKind for IngestStage {
         });
         grasp_io::write_atomic(
             &ctx.out_path("ingest_summary.json")?,
-            serde_json::to_string_pretty(&report).expect("json").as_bytes(),
+            serde_json::to_string_pretty(&report)
+                .expect("json")
+                .as_bytes(),
         )?;
         Ok(())
     }
@@ -182,7 +194,9 @@ impl StageKind for SplitStage {
             return Err("a split stage needs at least one input with a scenes table".into());
         }
         match p.val_fraction {
-            Some(f) if !(0.0..=1.0).contains(&f) => Err(format!("val_fraction must be in [0, 1], got {f}")),
+            Some(f) if !(0.0..=1.0).contains(&f) => {
+                Err(format!("val_fraction must be in [0, 1], got {f}"))
+            }
             None if p.k < 2 => Err(format!("k must be at least 2, got {}", p.k)),
             _ => Ok(()),
         }
@@ -192,13 +206,23 @@ impl StageKind for SplitStage {
         let scheme = Scheme::from_str(&p.scheme).map_err(|e| StageError::msg(e.to_string()))?;
         let mut pairs = Vec::new();
         for dir in ctx.input_tables(Table::Scenes) {
-            for batch in grasp_io::TableReader::open_columns(&dir, Table::Scenes, 4096, &["scene_id", "object_id"])? {
+            for batch in grasp_io::TableReader::open_columns(
+                &dir,
+                Table::Scenes,
+                4096,
+                &["scene_id", "object_id"],
+            )? {
                 let batch = batch?;
                 let col = |name: &str| {
                     batch
                         .column_by_name(name)
                         .and_then(|c| c.as_any().downcast_ref::<StringArray>().cloned())
-                        .ok_or_else(|| StageError::msg(format!("{}: column `{name}` is not a string column", dir.display())))
+                        .ok_or_else(|| {
+                            StageError::msg(format!(
+                                "{}: column `{name}` is not a string column",
+                                dir.display()
+                            ))
+                        })
                 };
                 let (ids, objects) = (col("scene_id")?, col("object_id")?);
                 for i in 0..ids.len() {

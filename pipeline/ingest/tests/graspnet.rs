@@ -374,7 +374,15 @@ fn rect_reader_handles_f64() {
     let rows = graspnet::read_rect_npy(&p).unwrap();
     let (r, score, object) = rows[0].unwrap();
     assert_eq!(
-        (r.x, r.y, r.width, r.jaw, r.theta, score, object),
+        (
+            r.x_px,
+            r.y_px,
+            r.width_px,
+            r.jaw_px,
+            r.theta_rad,
+            score,
+            object
+        ),
         (1.0, 2.0, 6.0, 3.0, 0.0, 0.5, 7.0)
     );
     assert!(graspnet::read_meta(Path::new("/nonexistent/meta.mat")).is_err());
