@@ -433,30 +433,18 @@ pub(crate) fn base_scene(
     format: Format,
     scene_id: String,
     object_id: String,
-    (width_px, height_px): (u32, u32),
+    size_px: (u32, u32),
     rgb: grasp_schema::Image,
     source_path: String,
 ) -> SceneRecord {
-    SceneRecord {
+    SceneRecord::new(
         scene_id,
-        source: format.name().to_owned(),
+        format.name().to_owned(),
         object_id,
-        width_px,
-        height_px,
+        size_px,
         rgb,
-        mask: None,
-        depth_m: None,
-        depth_kind: None,
-        fx: None,
-        fy: None,
-        cx: None,
-        cy: None,
-        world_from_camera: None,
         source_path,
-        sim: None,
-        augment_of: None,
-        augment_params: None,
-    }
+    )
 }
 
 /// The grasp records of a scene, `grasp_index` in the given order.

@@ -28,26 +28,14 @@ fn ten_thousand_scenes_stream_under_one_gib() {
             state ^= state << 17;
             chunk.copy_from_slice(&state.to_le_bytes());
         }
-        let row = SceneRecord {
-            scene_id: format!("{i:08}"),
-            source: "sim".into(),
-            object_id: "o".into(),
-            width_px: 1,
-            height_px: 1,
-            rgb: Image::png(bytes, None),
-            mask: None,
-            depth_m: None,
-            depth_kind: None,
-            fx: None,
-            fy: None,
-            cx: None,
-            cy: None,
-            world_from_camera: None,
-            source_path: "test".into(),
-            sim: None,
-            augment_of: None,
-            augment_params: None,
-        };
+        let row = SceneRecord::new(
+            format!("{i:08}"),
+            "sim".into(),
+            "o".into(),
+            (1, 1),
+            Image::png(bytes, None),
+            "test".into(),
+        );
         w.write_records(&[row]).unwrap();
     }
     let summary = w.finish().unwrap();

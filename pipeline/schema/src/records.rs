@@ -114,6 +114,39 @@ impl Record for SceneRecord {
     const TABLE: Table = Table::Scenes;
 }
 
+impl SceneRecord {
+    /// A scene with the fields every producer sets; the optional ones start empty.
+    pub fn new(
+        scene_id: String,
+        source: String,
+        object_id: String,
+        (width_px, height_px): (u32, u32),
+        rgb: Image,
+        source_path: String,
+    ) -> SceneRecord {
+        SceneRecord {
+            scene_id,
+            source,
+            object_id,
+            width_px,
+            height_px,
+            rgb,
+            mask: None,
+            depth_m: None,
+            depth_kind: None,
+            fx: None,
+            fy: None,
+            cx: None,
+            cy: None,
+            world_from_camera: None,
+            source_path,
+            sim: None,
+            augment_of: None,
+            augment_params: None,
+        }
+    }
+}
+
 /// Simulator details of a grasp trial.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TrialDetails {
