@@ -168,11 +168,17 @@ impl StageContext {
         }
     }
 
-    /// A progress bar for `len` items of work, drawn on stderr when it is a terminal.
+    /// A progress bar for `len` items of work (0: a counter of unknown total), drawn on
+    /// stderr when it is a terminal.
     pub fn progress(&self, len: u64, what: &str) -> ProgressBar {
         let bar = self.progress.add(ProgressBar::new(len));
+        let template = if len == 0 {
+            "{prefix:>12} {pos} {msg} ({per_sec})"
+        } else {
+            "{prefix:>12} [{bar:30}] {pos}/{len} {msg} ({eta})"
+        };
         bar.set_style(
-            ProgressStyle::with_template("{prefix:>12} [{bar:30}] {pos}/{len} {msg} ({eta})")
+            ProgressStyle::with_template(template)
                 .expect("template")
                 .progress_chars("=> "),
         );

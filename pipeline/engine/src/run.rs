@@ -391,7 +391,9 @@ pub fn run(plan: &Plan, options: &RunOptions) -> Result<RunSummary, EngineError>
                 });
                 let decision = if let Some(why) = blocked {
                     Some(StageOutcome::Blocked(why))
-                } else if !selected(&stage.name) || (options.shard.is_some() && !stage.kind.shardable()) {
+                } else if !selected(&stage.name)
+                    || (options.shard.is_some() && !stage.kind.shardable())
+                {
                     Some(StageOutcome::NotSelected)
                 } else {
                     let why = if forced(&stage.name) {
@@ -529,9 +531,19 @@ fn execute(
 ) -> StageReport {
     let started = Instant::now();
     let started_us = now_us();
+    // A spinner per running stage (hidden when stderr is not a terminal or --quiet).
+    let spinner = multi.add(indicatif::ProgressBar::new_spinner());
+    spinner.set_style(
+        indicatif::ProgressStyle::with_template("{spinner} {prefix:>12} {msg} {elapsed}")
+            .expect("template"),
+    );
+    spinner.set_prefix(stage.name.clone());
+    spinner.set_message(format!("{} running", stage.kind.kind()));
+    spinner.enable_steady_tick(std::time::Duration::from_millis(200));
     let log_rel = PathBuf::from(&stage.name).join(format!("{run_id}.log"));
     let result = execute_inner(plan, stage, inputs, shard, run_id, multi, &log_rel);
     let ended_us = now_us();
+    spinner.finish_and_clear();
     let (outcome, rows, error) = match result {
         Ok((rows, sharded)) => (
             if sharded {
