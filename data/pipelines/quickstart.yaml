@@ -24,3 +24,8 @@ stages:
     inputs: [jacquard, cornell, graspnet]
     description: Object-wise 5-fold split of every ingested scene.
     params: { scheme: object_wise, k: 5, seed: 7 }
+  augmented:
+    kind: augment
+    inputs: [jacquard]
+    description: Two augmented 224×224 copies of every Jacquard view, labels transformed exactly.
+    params: { copies: 2, seed: 7, transform: { output_size: [224, 224] } }

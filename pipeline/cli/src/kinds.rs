@@ -6,6 +6,7 @@ use grasp_engine::Registry;
 pub fn registry() -> Registry {
     let mut r = Registry::new();
     r.register(grasp_ingest::stage::IngestStage)
-        .register(grasp_ingest::stage::SplitStage);
+        .register(grasp_ingest::stage::SplitStage)
+        .register(grasp_augment::Augment);
     r
 }

@@ -32,11 +32,16 @@ fn repo() -> PathBuf {
 /// The real sample data: `$GRASP_SAMPLE_DATA` or `../shared/data` beside the repository.
 /// Missing data fails under CI and skips (with a notice) elsewhere.
 fn sample_data() -> Option<PathBuf> {
-    let dir = std::env::var_os("GRASP_SAMPLE_DATA").map_or_else(|| repo().join("../shared/data"), PathBuf::from);
+    let dir = std::env::var_os("GRASP_SAMPLE_DATA")
+        .map_or_else(|| repo().join("../shared/data"), PathBuf::from);
     if dir.join("jacquard").is_dir() {
         return Some(dir.canonicalize().unwrap());
     }
-    assert!(std::env::var_os("CI").is_none(), "sample data missing at {} (set GRASP_SAMPLE_DATA)", dir.display());
+    assert!(
+        std::env::var_os("CI").is_none(),
+        "sample data missing at {} (set GRASP_SAMPLE_DATA)",
+        dir.display()
+    );
     eprintln!("NOTICE: sample data missing at {}; skipping", dir.display());
     None
 }
@@ -51,8 +56,16 @@ fn help_texts() {
 /// `schemas/` must be what the code generates: `grasp schema --write schemas` updates it.
 #[test]
 fn committed_schemas_are_up_to_date() {
-    let out = grasp().args(["schema", "--check"]).arg(repo().join("schemas")).output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = grasp()
+        .args(["schema", "--check"])
+        .arg(repo().join("schemas"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let json = stdout(&run_ok(grasp().args(["schema", "grasps"])));
     assert!(json.contains("\"theta_rad\""), "{json}");
 }
@@ -74,7 +87,10 @@ fn a_pipeline_runs_skips_and_answers_sql() {
     let dir = tempfile::tempdir().unwrap();
     let p = pipeline(dir.path(), &data);
     let first = stdout(&run_ok(grasp().arg("run").arg(&p)));
-    assert!(first.contains("jacquard  ingest  done    grasps=2172 scenes=18"), "{first}");
+    assert!(
+        first.contains("jacquard  ingest  done    grasps=2172 scenes=18"),
+        "{first}"
+    );
     let second = stdout(&run_ok(grasp().arg("run").arg(&p)));
     assert_eq!(second.matches("skipped").count(), 3, "{second}");
     let status = stdout(&run_ok(grasp().arg("status").arg(&p)));
@@ -82,25 +98,56 @@ fn a_pipeline_runs_skips_and_answers_sql() {
 
     let ws = dir.path().join("ws");
     let q = |sql: &str, format: &str| {
-        stdout(&run_ok(grasp().args(["sql", "--format", format, "-w"]).arg(&ws).arg(sql)))
+        stdout(&run_ok(
+            grasp()
+                .args(["sql", "--format", format, "-w"])
+                .arg(&ws)
+                .arg(sql),
+        ))
     };
     insta::assert_snapshot!(
         "sql_counts",
-        q("SELECT s.source, count(DISTINCT s.scene_id) AS scenes, count(g.scene_id) AS grasps FROM scenes s LEFT JOIN grasps g USING (scene_id) GROUP BY s.source ORDER BY s.source", "table")
+        q(
+            "SELECT s.source, count(DISTINCT s.scene_id) AS scenes, count(g.scene_id) AS grasps FROM scenes s LEFT JOIN grasps g USING (scene_id) GROUP BY s.source ORDER BY s.source",
+            "table"
+        )
     );
     // Object-wise folds never put an object in two subsets of one fold.
-    let leaks = q("SELECT count(*) AS n FROM (SELECT sp.fold, s.object_id FROM splits sp JOIN scenes s USING (scene_id) GROUP BY sp.fold, s.object_id HAVING count(DISTINCT sp.subset) > 1)", "csv");
+    let leaks = q(
+        "SELECT count(*) AS n FROM (SELECT sp.fold, s.object_id FROM splits sp JOIN scenes s USING (scene_id) GROUP BY sp.fold, s.object_id HAVING count(DISTINCT sp.subset) > 1)",
+        "csv",
+    );
     assert_eq!(leaks, "n\n0\n");
-    let csv = q("SELECT stage, outcome FROM runs ORDER BY stage, outcome", "csv");
+    let csv = q(
+        "SELECT stage, outcome FROM runs ORDER BY stage, outcome",
+        "csv",
+    );
     assert_eq!(csv.lines().count(), 7, "{csv}");
-    let json = q("SELECT grasp_iou(x_px, y_px, width_px, jaw_px, theta_rad, x_px, y_px, width_px, jaw_px, theta_rad) AS iou FROM jacquard.grasps LIMIT 1", "json");
+    let json = q(
+        "SELECT grasp_iou(x_px, y_px, width_px, jaw_px, theta_rad, x_px, y_px, width_px, jaw_px, theta_rad) AS iou FROM jacquard.grasps LIMIT 1",
+        "json",
+    );
     assert_eq!(json.trim(), r#"{"iou":1.0}"#);
 
-    let out = grasp().args(["sql", "-w"]).arg(&ws).arg("DELETE FROM scenes").output().unwrap();
+    let out = grasp()
+        .args(["sql", "-w"])
+        .arg(&ws)
+        .arg("DELETE FROM scenes")
+        .output()
+        .unwrap();
     assert_eq!(out.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("grasp sql is read-only"), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("grasp sql is read-only"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
 
-    let inspect = stdout(&run_ok(grasp().args(["inspect", "-n", "1", "-w"]).arg(&ws).arg("jacquard.grasps")));
+    let inspect = stdout(&run_ok(
+        grasp()
+            .args(["inspect", "-n", "1", "-w"])
+            .arg(&ws)
+            .arg("jacquard.grasps"),
+    ));
     assert!(inspect.contains("rows:   2172"), "{inspect}");
     assert!(inspect.contains("theta_rad"), "{inspect}");
 }
@@ -117,8 +164,16 @@ fn same_seed_same_bytes_whatever_the_thread_count() {
         let mut files = Vec::new();
         let stages = dir.path().join("ws/stages");
         for stage in std::fs::read_dir(&stages).unwrap().flatten() {
-            for version in std::fs::read_dir(stage.path()).unwrap().flatten().filter(|e| e.path().is_dir()) {
-                for table in std::fs::read_dir(version.path()).unwrap().flatten().filter(|e| e.path().is_dir()) {
+            for version in std::fs::read_dir(stage.path())
+                .unwrap()
+                .flatten()
+                .filter(|e| e.path().is_dir())
+            {
+                for table in std::fs::read_dir(version.path())
+                    .unwrap()
+                    .flatten()
+                    .filter(|e| e.path().is_dir())
+                {
                     for part in std::fs::read_dir(table.path()).unwrap().flatten() {
                         let rel = format!(
                             "{}/{}/{}",
@@ -132,7 +187,11 @@ fn same_seed_same_bytes_whatever_the_thread_count() {
             }
         }
         files.sort();
-        assert!(files.len() >= 5, "{:?}", files.iter().map(|f| &f.0).collect::<Vec<_>>());
+        assert!(
+            files.len() >= 5,
+            "{:?}",
+            files.iter().map(|f| &f.0).collect::<Vec<_>>()
+        );
         digests.push(files);
     }
     assert_eq!(digests[0].len(), digests[1].len());
@@ -147,16 +206,31 @@ fn bad_pipelines_and_missing_files_get_clear_errors() {
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("bad.yaml");
     std::fs::write(&p, "workspace: ws\nstages:\n  a:\n    kind: ingest\n    params: { format: jaquard, root: x }\n").unwrap();
-    let out = grasp().current_dir(dir.path()).args(["run", "bad.yaml"]).output().unwrap();
+    let out = grasp()
+        .current_dir(dir.path())
+        .args(["run", "bad.yaml"])
+        .output()
+        .unwrap();
     assert_eq!(out.status.code(), Some(2));
     insta::assert_snapshot!("bad_format", String::from_utf8_lossy(&out.stderr));
-    let out = grasp().current_dir(dir.path()).args(["run", "missing.yaml"]).output().unwrap();
+    let out = grasp()
+        .current_dir(dir.path())
+        .args(["run", "missing.yaml"])
+        .output()
+        .unwrap();
     assert_eq!(out.status.code(), Some(2));
     insta::assert_snapshot!("missing_file", String::from_utf8_lossy(&out.stderr));
     // A dataset root that does not exist fails the stage, naming the folder.
     std::fs::write(&p, "workspace: ws\nstages:\n  a: { kind: ingest, params: { format: cornell, root: nowhere } }\n").unwrap();
-    let out = grasp().current_dir(dir.path()).args(["--quiet", "run", "bad.yaml"]).output().unwrap();
+    let out = grasp()
+        .current_dir(dir.path())
+        .args(["--quiet", "run", "bad.yaml"])
+        .output()
+        .unwrap();
     assert_eq!(out.status.code(), Some(2));
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("stages failed: a:") && err.contains("nowhere"), "{err}");
+    assert!(
+        err.contains("stages failed: a:") && err.contains("nowhere"),
+        "{err}"
+    );
 }

@@ -28,6 +28,13 @@ pub enum BenchWhat {
         #[arg(long, default_value_t = 5)]
         repeats: usize,
     },
+    /// Augmented samples per second on one thread: a 1024×1024 Jacquard-like view with 100
+    /// grasps → a 224×224 RGB-D sample with labels (from decoded views, as the training loader
+    /// uses it; also from scene rows, and the stage's cost per written copy).
+    Augment {
+        #[arg(long, default_value_t = 200)]
+        samples: usize,
+    },
     /// Jacquard views ingested per second on all cores (1024×1024 RGB, two float TIFFs, mask,
     /// grasps), with peak RSS.
     Ingest {
@@ -91,6 +98,27 @@ pub fn bench(args: &BenchArgs) -> Result<()> {
             )?;
             writeln!(out, "iou_raster: {:.0} pairs per s", median(raster_rates))?;
             writeln!(out, "iou_exact: {:.0} pairs per s", median(exact_rates))?;
+        }
+        BenchWhat::Augment { samples } => {
+            let r =
+                grasp_augment::bench_augment(*samples, &grasp_augment::AugmentConfig::default());
+            let cpu = |v: Option<f64>| {
+                v.map_or_else(String::new, |v| format!(" ({v:.1} per CPU-second)"))
+            };
+            writeln!(
+                out,
+                "from scene rows (PNG + depth decode included): {:.1} per s{}",
+                r.from_records_per_s,
+                cpu(r.from_records_per_cpu_s)
+            )?;
+            writeln!(
+                out,
+                "stage copy (augment + PNG encode): {:.1} per s{}",
+                r.stage_copy_per_s,
+                cpu(r.stage_copy_per_cpu_s)
+            )?;
+            writeln!(out, "decoded view → sample{}", cpu(r.decoded_per_cpu_s))?;
+            writeln!(out, "augment: {:.1} samples per s", r.decoded_per_s)?;
         }
         BenchWhat::Ingest { root, repeats } => {
             let root = root.clone().unwrap_or_else(|| {

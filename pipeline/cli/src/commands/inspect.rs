@@ -115,7 +115,10 @@ fn summarise_binary(
         let bytes_of = |a: &BinaryArray| -> ArrayRef {
             Arc::new(
                 (0..a.len())
-                    .map(|i| a.is_valid(i).then(|| format!("<{} bytes>", a.value(i).len())))
+                    .map(|i| {
+                        a.is_valid(i)
+                            .then(|| format!("<{} bytes>", a.value(i).len()))
+                    })
                     .collect::<StringArray>(),
             )
         };
