@@ -17,8 +17,11 @@ fn crate_map() -> BTreeMap<String, (u32, String)> {
         if cells.len() < 5 {
             continue;
         }
-        let (Ok(layer), name, path) = (cells[1].parse::<u32>(), cells[2].trim_matches('`'), cells[3].trim_matches('`'))
-        else {
+        let (Ok(layer), name, path) = (
+            cells[1].parse::<u32>(),
+            cells[2].trim_matches('`'),
+            cells[3].trim_matches('`'),
+        ) else {
             continue;
         };
         map.insert(name.to_owned(), (layer, path.to_owned()));
@@ -43,7 +46,10 @@ fn every_crate_is_mapped_and_depends_only_downwards() {
     let map = crate_map();
     assert!(map.len() >= 7, "crate map not found: {map:?}");
     let mut members = Vec::new();
-    for entry in std::fs::read_dir(repo().join("pipeline")).unwrap().flatten() {
+    for entry in std::fs::read_dir(repo().join("pipeline"))
+        .unwrap()
+        .flatten()
+    {
         if entry.path().join("Cargo.toml").is_file() {
             members.push(format!("pipeline/{}", entry.file_name().to_string_lossy()));
         }
@@ -59,10 +65,18 @@ fn every_crate_is_mapped_and_depends_only_downwards() {
         let Some((layer, path)) = map.get(&name) else {
             panic!("{member} (`{name}`) is missing from ARCHITECTURE.md's crate map");
         };
-        assert_eq!(path, member, "ARCHITECTURE.md gives the wrong path for `{name}`");
+        assert_eq!(
+            path, member,
+            "ARCHITECTURE.md gives the wrong path for `{name}`"
+        );
         for dep in grasp_deps(&manifest) {
-            let (dep_layer, _) = map.get(&dep).unwrap_or_else(|| panic!("`{name}` depends on unmapped `{dep}`"));
-            assert!(dep_layer < layer, "`{name}` (layer {layer}) depends on `{dep}` (layer {dep_layer})");
+            let (dep_layer, _) = map
+                .get(&dep)
+                .unwrap_or_else(|| panic!("`{name}` depends on unmapped `{dep}`"));
+            assert!(
+                dep_layer < layer,
+                "`{name}` (layer {layer}) depends on `{dep}` (layer {dep_layer})"
+            );
         }
     }
 }
