@@ -1,0 +1,244 @@
+//! Physics world: settling, snapshots, determinism across thread counts.
+
+use std::sync::Arc;
+
+use grasp_sim::objects::{TubeDims, tube_model};
+use grasp_sim::scene::{SceneSpec, generate_scene};
+use grasp_sim::terrain::{GroundSpec, TerrainSource};
+use rayon::prelude::*;
+
+fn tube() -> Arc<grasp_sim::objects::ObjectModel> {
+    Arc::new(tube_model("tube_ref", &TubeDims::default()))
+}
+
+fn terrain(spec: &SceneSpec) -> TerrainSource {
+    TerrainSource::load(&spec.ground, std::path::Path::new(".")).unwrap()
+}
+
+#[test]
+fn the_reference_tube_settles_lying_on_the_plane() {
+    let spec = SceneSpec {
+        rocks: None,
+        ..SceneSpec::default()
+    };
+    let t = terrain(&spec);
+    let obj = tube();
+    for index in 0..3 {
+        let s = generate_scene(&spec, &t, &obj, 11, index).unwrap();
+        let (p, q) = s.world.object_pose(0);
+        // A closed cylinder at rest on a plane lies on its side: centre one radius up, axis level.
+        assert!(
+            (p.z - 0.01).abs() < 0.002,
+            "scene {index}: centre z {}",
+            p.z
+        );
+        let axis = q * grasp_sim::math::Vec3::Z;
+        assert!(axis.z.abs() < 0.05, "scene {index}: axis {axis:?}");
+        assert!(s.settle.steps < 2400);
+        assert!(s.frame.mask_count(1) > 500, "the tube is in view");
+        // Depth on the tube is the camera height less about a diameter.
+        let d = s
+            .frame
+            .depth_m
+            .iter()
+            .zip(&s.frame.mask)
+            .filter(|(_, m)| **m == 1)
+            .map(|(d, _)| *d)
+            .fold(f32::INFINITY, f32::min);
+        assert!(
+            (f64::from(d) - 0.38).abs() < 0.003,
+            "nearest tube depth {d}"
+        );
+    }
+}
+
+#[test]
+fn a_restored_snapshot_steps_exactly_like_the_original() {
+    let spec = SceneSpec::default();
+    let s = generate_scene(&spec, &terrain(&spec), &tube(), 5, 0).unwrap();
+    let mut a = s.snapshot.restore();
+    let mut b = s.snapshot.restore();
+    // Push the tube in both, step both: identical to the bit.
+    for w in [&mut a, &mut b] {
+        let h = w.objects[0].body;
+        w.physics.bodies[h].set_linvel(grasp_sim::math::Vec3::new(0.05, 0.0, 0.2), true);
+        for _ in 0..200 {
+            w.step();
+        }
+    }
+    assert_eq!(a.object_pose(0), b.object_pose(0));
+    let (p0, _) = s.world.object_pose(0);
+    let (p1, _) = a.object_pose(0);
+    assert!((p1 - p0).length() > 0.001, "the push moved it");
+    // And a restored world matches the settled one.
+    let c = s.snapshot.restore();
+    assert_eq!(c.object_pose(0), s.world.object_pose(0));
+}
+
+fn scene_bytes(spec: &SceneSpec, t: &TerrainSource, threads: usize) -> Vec<Vec<u8>> {
+    let obj = tube();
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap();
+    pool.install(|| {
+        (0..4u64)
+            .into_par_iter()
+            .map(|i| {
+                let s = generate_scene(spec, t, &obj, 42, i).unwrap();
+                let r = s.record("sim");
+                let mut bytes = serde_json::to_vec(&r).unwrap();
+                bytes.extend_from_slice(s.snapshot.physics_bytes());
+                bytes
+            })
+            .collect()
+    })
+}
+
+#[test]
+fn same_seed_gives_identical_scenes_at_one_and_two_threads() {
+    let spec = SceneSpec {
+        ground: GroundSpec::Procedural {
+            size_m: 0.8,
+            cell_m: 0.02,
+            amplitude_m: 0.02,
+            octaves: 4,
+            craters: 2,
+            crater_radius_m: [0.05, 0.1],
+        },
+        ..SceneSpec::default()
+    };
+    let t = terrain(&spec);
+    let one = scene_bytes(&spec, &t, 1);
+    let two = scene_bytes(&spec, &t, 2);
+    assert_eq!(one.len(), 4);
+    for (i, (a, b)) in one.iter().zip(&two).enumerate() {
+        assert!(a == b, "scene {i} differs between 1 and 2 threads");
+    }
+    assert!(one[0] != one[1], "different scenes differ");
+}
+
+/// The shared sample data, or `None` (with a notice) when it is missing outside CI.
+fn sample_data() -> Option<std::path::PathBuf> {
+    let dir = std::env::var_os("GRASP_SAMPLE_DATA").map_or_else(
+        || std::path::PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data")),
+        std::path::PathBuf::from,
+    );
+    if dir.join("terrain").is_dir() {
+        return Some(dir);
+    }
+    assert!(
+        std::env::var_os("CI").is_none(),
+        "sample data missing at {} (set GRASP_SAMPLE_DATA)",
+        dir.display()
+    );
+    eprintln!(
+        "notice: sample data not found at {}; skipping",
+        dir.display()
+    );
+    None
+}
+
+#[test]
+fn the_mars_dem_becomes_a_scale_model_and_a_tube_settles_on_it() {
+    let Some(data) = sample_data() else { return };
+    let ground = GroundSpec::Dem {
+        path: data.join("terrain/mars_hirise/examples/data/mars_dtm.npy"),
+        metres_per_px: 1.01,
+        cell_m: 0.01,
+        vertical_scale: 0.25,
+    };
+    let t = TerrainSource::load(&ground, std::path::Path::new(".")).unwrap();
+    let TerrainSource::Fixed(terrain) = &t else {
+        panic!("a DEM is loaded once")
+    };
+    let g = terrain.grid.as_ref().unwrap();
+    assert_eq!((g.nx, g.ny), (70, 120), "70 columns (x) by 120 rows (y)");
+    assert!(
+        terrain.height_at(0.0, 0.0).abs() < 1e-6,
+        "centred on the view"
+    );
+    let (lo, hi) = g.height_range();
+    // 39 m of relief at 1:101, a quarter of it.
+    let relief = f64::from(hi - lo);
+    assert!((relief - 39.06 / 101.0 * 0.25).abs() < 0.01, "{relief}");
+    let spec = SceneSpec {
+        ground,
+        ..SceneSpec::default()
+    };
+    let s = generate_scene(&spec, &t, &tube(), 1, 0).unwrap();
+    let (p, _) = s.world.object_pose(0);
+    let ground_z = s
+        .world
+        .scene
+        .terrain
+        .height_at(f64::from(p.x), f64::from(p.y));
+    assert!((f64::from(p.z) - ground_z) < 0.03, "resting on the terrain");
+    assert_eq!(s.env.terrain, "dem:mars_dtm.npy");
+}
+
+#[test]
+fn a_16_bit_png_heightmap_loads_with_its_height_scale() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("hm.png");
+    let (w, h) = (5u32, 4u32);
+    let mut data = Vec::new();
+    for r in 0..h {
+        for c in 0..w {
+            let v = (r * 1000 + c * 100) as u16;
+            data.extend_from_slice(&v.to_be_bytes());
+        }
+    }
+    {
+        let file = std::fs::File::create(&p).unwrap();
+        let mut enc = png::Encoder::new(file, w, h);
+        enc.set_color(png::ColorType::Grayscale);
+        enc.set_depth(png::BitDepth::Sixteen);
+        enc.write_header().unwrap().write_image_data(&data).unwrap();
+    }
+    let ground = GroundSpec::Heightmap {
+        path: p,
+        cell_m: 0.1,
+        height_scale_m: 65.535,
+    };
+    let TerrainSource::Fixed(t) = TerrainSource::load(&ground, std::path::Path::new(".")).unwrap()
+    else {
+        panic!()
+    };
+    let g = t.grid.as_ref().unwrap();
+    assert_eq!((g.nx, g.ny), (5, 4));
+    // Row 0 of the image is +y; height = value / 65535 · 65.535 m = value / 1000 m, re-centred.
+    let top_left = g.height_at(-0.2, 0.15);
+    let bottom_left = g.height_at(-0.2, -0.15);
+    assert!(
+        (bottom_left - top_left - 3.0).abs() < 1e-3,
+        "{top_left} {bottom_left}"
+    );
+    let right = g.height_at(0.2, 0.15);
+    assert!((right - top_left - 0.4).abs() < 1e-3);
+}
+
+#[test]
+fn depth_noise_makes_stereo_holes_at_edges() {
+    let spec = SceneSpec {
+        depth_noise: Some(grasp_sim::scene::DepthNoiseSpec::default()),
+        rocks: None,
+        ..SceneSpec::default()
+    };
+    let s = generate_scene(&spec, &terrain(&spec), &tube(), 9, 0).unwrap();
+    assert_eq!(s.depth_kind, "stereo");
+    let holes = s.frame.depth_m.iter().filter(|d| **d == 0.0).count();
+    let n = s.frame.depth_m.len();
+    assert!(holes > n / 2000 && holes < n / 20, "{holes} holes of {n}");
+    // On the flat ground the noise is about σ = 1 mm · 0.4² = 0.16 mm.
+    let ground: Vec<f64> = s
+        .frame
+        .depth_m
+        .iter()
+        .zip(&s.frame.mask)
+        .filter(|(d, m)| **m == 0 && **d > 0.0)
+        .map(|(d, _)| f64::from(*d) - 0.4)
+        .collect();
+    let sd = (ground.iter().map(|e| e * e).sum::<f64>() / ground.len() as f64).sqrt();
+    assert!((sd - 0.00016).abs() < 0.00003, "σ {sd}");
+}
