@@ -1,0 +1,63 @@
+//! Grasp trials in simulation: the second half of the simulator. It turns `simulate` scenes
+//! into labelled grasps and lets trained models be tested by actually grasping.
+//!
+//! - [`gripper`]: the floating parallel-jaw gripper. A **mapped two-pad model**: kinematic
+//!   palm, two dynamic pads on prismatic joints with force- and speed-limited motors,
+//!   opening 0–85 mm. Its dimensions come from a URDF read with `urdf-rs`: the real Robotiq
+//!   2F-85 (`shared/data/gripper/pick-place-robot/urdf/robotiq_2f_85.urdf`; forward
+//!   kinematics at the open position, inner-finger STL meshes with their `scale`, mapped to
+//!   pad size, opening and tip offset — the four-bar linkage itself is not simulated) or a
+//!   two-pad URDF such as the reference's `anchors/gripper.urdf`, whose dimensions are the
+//!   built-in default ([`gripper::GripperGeometry::reference`]).
+//! - [`trial`]: one attempt with the reference's phases and constants ([`trial::Protocol`]);
+//!   every trial restores the same settled snapshot ([`trial::TrialWorld`]).
+//! - [`label`]: the reference's Monte-Carlo sampling (w, pixel ~ N(bbox centre, σ), θ) and
+//!   the `grasps` rows (`label_source = "sim_trial"`, with the `trial` details).
+//! - [`catalog`]: scenes are **regenerated** from the `simulate` stage's params and index
+//!   (deterministic), not stored as physics.
+//! - [`execute`]: closed-loop evaluation of a `predictions` table ([`execute::execute`],
+//!   the `executions` table of [`execute::execute_schema`]).
+//! - [`record`]: debug recording of a trial as PNG frames from an oblique camera.
+//! - [`stage`]: the `label` and `execute` stage kinds.
+//! - [`bench`]: trials per second for `grasp bench trials`.
+//!
+//! A pipeline:
+//!
+//! ```yaml
+//! stages:
+//!   simulate:
+//!     kind: simulate
+//!     params: { scenes: 500, seed: 7, physics: { gravity: mars } }
+//!   label:
+//!     kind: label
+//!     inputs: [simulate]
+//!     params:
+//!       sampling: { trials_per_scene: 10, opening_m: [0.02, 0.085], pixel_sigma_frac: 0.25 }
+//!       protocol: { pre_steps: 24, close_steps: 120, lift_steps: 120, hold_steps: 60,
+//!                   success_min_lift_m: 0.05, shake: null }
+//!       gripper: { urdf: ../shared/data/gripper/pick-place-robot/urdf/robotiq_2f_85.urdf }
+//!       seed: 1
+//!       record: { scenes: [0], trials: [0, 1] }     # PNG frames under debug/
+//!   # manual mode: params: { manual: [ { x_px: 320, y_px: 240, theta_rad: 0.0, opening_m: 0.06 } ] }
+//!   execute:
+//!     kind: execute
+//!     inputs: [simulate, train]        # train's predictions table
+//!     params: { subset: test }
+//! ```
+//!
+//! Determinism: trial t of scene s draws from `(seed, scene_id, t)` alone and every trial
+//! starts from the same restored state, so the tables are byte-identical whatever the thread
+//! count or shard split.
+
+pub mod bench;
+pub mod catalog;
+pub mod execute;
+pub mod gripper;
+pub mod label;
+pub mod record;
+pub mod stage;
+pub mod trial;
+
+pub use bench::{TrialsBench, bench_trials};
+pub use execute::{ExecutionRecord, execute, execute_schema};
+pub use stage::{ExecuteStage, LabelStage};

@@ -1,0 +1,458 @@
+//! The `label` and `execute` stage kinds.
+
+use std::collections::{BTreeMap, HashSet};
+use std::path::{Path, PathBuf};
+
+use grasp_engine::{InputOutput, StageContext, StageError, StageKind};
+use grasp_schema::{GraspRecord, PredictionRecord, SceneRecord, Table};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::catalog::{SceneCatalog, read_object_models};
+use crate::execute::{EXECUTIONS_TABLE, execute, write_executions};
+use crate::gripper::{GripperDrive, GripperGeometry, GripperSpec};
+use crate::label::{ImageGrasp, Sampling, label_scene};
+use crate::record::{RecordSpec, record_trial};
+use crate::trial::{Protocol, TrialWorld};
+
+fn boxed(e: impl std::error::Error + Send + Sync + 'static) -> StageError {
+    StageError::Other(Box::new(e))
+}
+
+/// A grasp to execute in manual mode.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ManualGrasp {
+    /// Only on this scene index (default: every scene).
+    #[serde(default)]
+    pub scene_index: Option<u64>,
+    /// Column, pixels.
+    pub x_px: f64,
+    /// Row, pixels.
+    pub y_px: f64,
+    /// Opening axis angle, radians, counter-clockwise on screen (default 0).
+    #[serde(default)]
+    pub theta_rad: f64,
+    /// Opening, m (default 0.085).
+    #[serde(default = "d_open")]
+    pub opening_m: f64,
+}
+
+fn d_open() -> f64 {
+    0.085
+}
+
+/// Which trials to record as PNG frames.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct RecordTrials {
+    /// Scene indices to record (default [0]).
+    #[serde(default = "d_scenes")]
+    pub scenes: Vec<u64>,
+    /// Trial numbers within each scene (default [0]).
+    #[serde(default = "d_trials")]
+    pub trials: Vec<u32>,
+    /// Camera and frame rate.
+    #[serde(default)]
+    pub camera: RecordSpec,
+}
+
+fn d_scenes() -> Vec<u64> {
+    vec![0]
+}
+fn d_trials() -> Vec<u32> {
+    vec![0]
+}
+
+/// Params of a `label` stage.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct LabelParams {
+    /// Random grasps: trials per scene, opening range, pixel σ, θ range (defaults: the
+    /// reference's).
+    #[serde(default)]
+    pub sampling: Sampling,
+    /// The attempt's phases and success test (defaults: the reference's).
+    #[serde(default)]
+    pub protocol: Protocol,
+    /// `reference` (default: the anchor's two-box gripper), `{urdf: path}` (e.g. the
+    /// Robotiq 2F-85, mapped to two pads) or `{custom: {…}}`.
+    #[serde(default)]
+    pub gripper: GripperSpec,
+    /// Pad friction and finger motor limits (defaults: the reference's).
+    #[serde(default)]
+    pub drive: GripperDrive,
+    /// Seed of the grasp draws: trial t of scene s draws from (seed, `scene_id`, t) alone
+    /// (default 0).
+    #[serde(default)]
+    pub seed: u64,
+    /// Manual mode: run these grasps instead of random ones (default: none, random).
+    #[serde(default)]
+    pub manual: Option<Vec<ManualGrasp>>,
+    /// Debug recording of some trials as PNG frames under `debug/` (default: none).
+    #[serde(default)]
+    pub record: Option<RecordTrials>,
+    /// Write the labelled scenes' rows too, so the output is a dataset like `ingest`'s
+    /// (default true).
+    #[serde(default = "d_true")]
+    pub pass_scenes: bool,
+    /// Worker threads (default 0: all cores). The output does not depend on it.
+    #[serde(default)]
+    pub threads: usize,
+}
+
+fn d_true() -> bool {
+    true
+}
+
+impl Default for LabelParams {
+    fn default() -> Self {
+        serde_json::from_str("{}").expect("every field has a default")
+    }
+}
+
+/// The `simulate` input and the object models the trial stages need.
+fn catalog(ctx: &StageContext) -> Result<(SceneCatalog, &InputOutput), StageError> {
+    let sim = ctx
+        .inputs
+        .iter()
+        .find(|i| i.kind == "simulate")
+        .ok_or_else(|| StageError::msg("no input is a simulate stage"))?;
+    let mut extra = Vec::new();
+    for i in &ctx.inputs {
+        if i.table_dir(grasp_sim::objects_table::OBJECTS_TABLE)
+            .is_some()
+        {
+            extra.extend(read_object_models(&i.stage, &i.dir).map_err(boxed)?);
+        }
+    }
+    let cat = SceneCatalog::from_input(sim, extra, &ctx.base_dir).map_err(boxed)?;
+    Ok((cat, sim))
+}
+
+fn check_inputs(inputs: &BTreeMap<String, String>, what: &str) -> Result<(), String> {
+    if inputs.values().any(|k| k == "simulate") {
+        Ok(())
+    } else {
+        Err(format!(
+            "a {what} stage needs a simulate stage among its inputs"
+        ))
+    }
+}
+
+/// Labels simulated scenes by Monte-Carlo grasp trials.
+#[derive(Debug, Default)]
+pub struct LabelStage;
+
+struct SceneResult {
+    scene: Option<SceneRecord>,
+    grasps: Vec<GraspRecord>,
+    error: Option<String>,
+}
+
+impl StageKind for LabelStage {
+    type Params = LabelParams;
+    const KIND: &'static str = "label";
+
+    fn describe(&self) -> &'static str {
+        "label simulated scenes by grasp trials (floating two-pad gripper, the reference's Monte-Carlo protocol); writes grasps (label_source sim_trial) and the scenes"
+    }
+
+    fn shardable(&self) -> bool {
+        true
+    }
+
+    fn validate(&self, p: &LabelParams, inputs: &BTreeMap<String, String>) -> Result<(), String> {
+        check_inputs(inputs, "label")?;
+        p.sampling.validate()?;
+        p.protocol.validate()?;
+        if let GripperSpec::Custom(g) = &p.gripper {
+            g.validate()?;
+        }
+        if p.manual.as_ref().is_some_and(Vec::is_empty) {
+            return Err("manual: an empty list; leave it out for random trials".into());
+        }
+        Ok(())
+    }
+
+    fn source_paths(&self, p: &LabelParams, base_dir: &Path) -> Vec<PathBuf> {
+        match &p.gripper {
+            GripperSpec::Urdf(path) => vec![base_dir.join(path)],
+            _ => Vec::new(),
+        }
+    }
+
+    fn run(&self, p: &LabelParams, ctx: &StageContext) -> Result<(), StageError> {
+        let geometry = p.gripper.geometry(&ctx.base_dir).map_err(boxed)?;
+        let (cat, sim) = catalog(ctx)?;
+        let present: HashSet<String> = match sim.table_dir(Table::Scenes.name()) {
+            Some(dir) => scene_ids(&dir)?,
+            None => HashSet::new(),
+        };
+        let indices: Vec<u64> = (0..cat.len())
+            .filter(|i| ctx.shard.is_none_or(|s| s.owns(*i as usize)))
+            .collect();
+        ctx.info(format!(
+            "{} scenes of `{}`, {} trials each ({}), gripper opening {:.1} mm",
+            indices.len(),
+            sim.stage,
+            p.manual
+                .as_ref()
+                .map_or(p.sampling.trials_per_scene as usize, Vec::len),
+            if p.manual.is_some() {
+                "manual"
+            } else {
+                "random"
+            },
+            geometry.max_opening_m * 1e3
+        ));
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(p.threads)
+            .build()
+            .map_err(|e| StageError::msg(format!("thread pool: {e}")))?;
+        let bar = ctx.progress(indices.len() as u64, "scenes");
+        let mut scenes_w = if p.pass_scenes {
+            Some(ctx.writer(Table::Scenes)?)
+        } else {
+            None
+        };
+        let mut grasps_w = ctx.writer(Table::Grasps)?;
+        let (mut trials, mut successes, mut scenes_done) = (0usize, 0usize, 0usize);
+        let chunk = (pool.current_num_threads() * 4).max(8);
+        for part in indices.chunks(chunk) {
+            let results: Vec<SceneResult> = pool.install(|| {
+                part.par_iter()
+                    .map(|&i| {
+                        let r = label_one(p, &cat, &present, geometry, i, ctx);
+                        bar.inc(1);
+                        r
+                    })
+                    .collect()
+            });
+            for r in results {
+                if let Some(e) = r.error {
+                    ctx.warn(e);
+                }
+                if let Some(s) = r.scene {
+                    scenes_done += 1;
+                    if let Some(w) = scenes_w.as_mut() {
+                        w.write_records(std::slice::from_ref(&s))?;
+                    }
+                }
+                trials += r.grasps.len();
+                successes += r.grasps.iter().filter(|g| g.success).count();
+                grasps_w.write_records(&r.grasps)?;
+            }
+        }
+        bar.finish_and_clear();
+        if let Some(w) = scenes_w {
+            w.finish()?;
+        }
+        grasps_w.finish()?;
+        ctx.info(format!(
+            "labelled {scenes_done} scenes: {trials} trials, {successes} successes ({:.1}%)",
+            100.0 * successes as f64 / trials.max(1) as f64
+        ));
+        Ok(())
+    }
+}
+
+fn scene_ids(dir: &Path) -> Result<HashSet<String>, StageError> {
+    use arrow::array::{Array, StringArray};
+    let mut out = HashSet::new();
+    for batch in grasp_io::TableReader::open(dir, Table::Scenes, 256)? {
+        let batch = batch?;
+        let col = batch
+            .column_by_name("scene_id")
+            .and_then(|c| c.as_any().downcast_ref::<StringArray>().cloned())
+            .ok_or_else(|| StageError::msg(format!("{}: no scene_id column", dir.display())))?;
+        for k in 0..col.len() {
+            out.insert(col.value(k).to_owned());
+        }
+    }
+    Ok(out)
+}
+
+fn label_one(
+    p: &LabelParams,
+    cat: &SceneCatalog,
+    present: &HashSet<String>,
+    geometry: GripperGeometry,
+    index: u64,
+    ctx: &StageContext,
+) -> SceneResult {
+    // A scene that fails to regenerate failed in the simulate stage too (same draws).
+    let Ok(scene) = cat.scene(index) else {
+        return SceneResult {
+            scene: None,
+            grasps: Vec::new(),
+            error: None,
+        };
+    };
+    if !present.contains(&scene.scene_id) {
+        return SceneResult {
+            scene: None,
+            grasps: Vec::new(),
+            error: Some(format!(
+                "scene {index} ({}) regenerated but is not in the simulate output; skipped",
+                scene.scene_id
+            )),
+        };
+    }
+    let tw = TrialWorld::new(&scene.snapshot, geometry, p.drive);
+    let manual: Option<Vec<ImageGrasp>> = p.manual.as_ref().map(|m| {
+        m.iter()
+            .filter(|g| g.scene_index.is_none_or(|s| s == index))
+            .map(|g| ImageGrasp {
+                x_px: g.x_px,
+                y_px: g.y_px,
+                theta_rad: g.theta_rad,
+                opening_m: g.opening_m,
+            })
+            .collect()
+    });
+    let trials = label_scene(
+        &scene,
+        &tw,
+        &p.sampling,
+        &p.protocol,
+        p.seed,
+        manual.as_deref(),
+    );
+    let mut error = None;
+    if let Some(rec) = &p.record
+        && rec.scenes.contains(&index)
+    {
+        for &t in &rec.trials {
+            let Some(lt) = trials.get(t as usize) else {
+                continue;
+            };
+            let dir = ctx
+                .out_dir
+                .join(format!("debug/scene_{index:06}/trial_{t:03}"));
+            if let Err(e) = record_trial(&scene, &tw, &lt.command, &p.protocol, &rec.camera, &dir) {
+                error = Some(e.to_string());
+            }
+        }
+    }
+    let grasps = trials
+        .iter()
+        .enumerate()
+        .map(|(k, t)| t.record(&scene.scene_id, k as u32, &scene.camera, &geometry))
+        .collect();
+    let source = cat.object(index).source_path.clone();
+    SceneResult {
+        scene: Some(scene.record(&source)),
+        grasps,
+        error,
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// execute
+
+/// Params of an `execute` stage.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ExecuteParams {
+    /// The attempt's phases and success test (defaults: the reference's).
+    #[serde(default)]
+    pub protocol: Protocol,
+    /// Gripper (default `reference`).
+    #[serde(default)]
+    pub gripper: GripperSpec,
+    #[serde(default)]
+    pub drive: GripperDrive,
+    /// Only predictions of this subset, e.g. `test` (default: all).
+    #[serde(default)]
+    pub subset: Option<String>,
+    /// Only predictions of this epoch (default: all).
+    #[serde(default)]
+    pub epoch: Option<u32>,
+    /// Worker threads (default 0: all cores).
+    #[serde(default)]
+    pub threads: usize,
+}
+
+impl Default for ExecuteParams {
+    fn default() -> Self {
+        serde_json::from_str("{}").expect("every field has a default")
+    }
+}
+
+/// Runs predicted rectangles as grasp trials (closed-loop evaluation).
+#[derive(Debug, Default)]
+pub struct ExecuteStage;
+
+impl StageKind for ExecuteStage {
+    type Params = ExecuteParams;
+    const KIND: &'static str = "execute";
+
+    fn describe(&self) -> &'static str {
+        "execute predicted grasp rectangles as simulated trials on their scenes; writes an executions table (success, lift, contacts)"
+    }
+
+    fn shardable(&self) -> bool {
+        true
+    }
+
+    fn validate(&self, p: &ExecuteParams, inputs: &BTreeMap<String, String>) -> Result<(), String> {
+        check_inputs(inputs, "execute")?;
+        p.protocol.validate()?;
+        if let GripperSpec::Custom(g) = &p.gripper {
+            g.validate()?;
+        }
+        Ok(())
+    }
+
+    fn source_paths(&self, p: &ExecuteParams, base_dir: &Path) -> Vec<PathBuf> {
+        match &p.gripper {
+            GripperSpec::Urdf(path) => vec![base_dir.join(path)],
+            _ => Vec::new(),
+        }
+    }
+
+    fn run(&self, p: &ExecuteParams, ctx: &StageContext) -> Result<(), StageError> {
+        let geometry = p.gripper.geometry(&ctx.base_dir).map_err(boxed)?;
+        let (cat, _) = catalog(ctx)?;
+        let mut preds: Vec<PredictionRecord> = Vec::new();
+        for dir in ctx.input_tables(Table::Predictions) {
+            preds.extend(grasp_io::read_records::<PredictionRecord>(&dir)?);
+        }
+        if preds.is_empty() {
+            return Err(StageError::msg(
+                "no input has a non-empty predictions table",
+            ));
+        }
+        let preds: Vec<PredictionRecord> = preds
+            .into_iter()
+            .filter(|r| p.subset.as_ref().is_none_or(|s| &r.subset == s))
+            .filter(|r| p.epoch.is_none_or(|e| r.epoch == e))
+            .enumerate()
+            .filter(|(k, _)| ctx.shard.is_none_or(|s| s.owns(*k)))
+            .map(|(_, r)| r)
+            .collect();
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(p.threads)
+            .build()
+            .map_err(|e| StageError::msg(format!("thread pool: {e}")))?;
+        let rows = pool.install(|| execute(&preds, &cat, geometry, p.drive, &p.protocol));
+        let name = match ctx.shard {
+            Some(s) => format!(
+                "{EXECUTIONS_TABLE}/part-shard-{:04}-of-{:04}.parquet",
+                s.index, s.count
+            ),
+            None => format!("{EXECUTIONS_TABLE}/part-00000.parquet"),
+        };
+        let path = ctx.out_path(name)?;
+        write_executions(&path, &rows).map_err(boxed)?;
+        let run = rows.iter().filter(|r| r.executed).count();
+        let ok = rows.iter().filter(|r| r.success).count();
+        ctx.info(format!(
+            "executed {run} of {} predictions: {ok} successes ({:.1}% of executed)",
+            rows.len(),
+            100.0 * ok as f64 / run.max(1) as f64
+        ));
+        Ok(())
+    }
+}

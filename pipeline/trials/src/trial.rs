@@ -1,0 +1,378 @@
+//! One grasp trial: the reference's attempt protocol on a restored, settled world.
+//!
+//! Phases (every constant a field of [`Protocol`], defaults = `bench_pybullet_grasp.py`):
+//! teleport the gripper above the target with the fingers open to `w` and hold `pre_steps`;
+//! descend at `descend_speed_mps` until the gripper touches anything or the fingertips reach
+//! `z_limit_tip_m`; close both fingers (target 0, force limit) for `close_steps`; lift at
+//! `lift_speed_mps` for `lift_steps`; hold `hold_steps` (optionally shaking); success = the
+//! object's centre of mass rose at least `success_min_lift_m` above its settled height and it
+//! touches both pads.
+//!
+//! Heights are measured from the ground under the target (the terrain height at its x, y), so
+//! on the reference's plane at z = 0 they are the reference's absolute heights.
+
+use rapier3d::prelude::RigidBodyHandle;
+use serde::{Deserialize, Serialize};
+
+use grasp_sim::SimWorld;
+use grasp_sim::math::Vec3;
+
+use crate::gripper::{GripperBodies, GripperDrive, GripperGeometry};
+
+/// The attempt protocol. Defaults are the reference's constants.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Protocol {
+    /// Fingertip height above the ground at the start of the descent, m (default 0.15,
+    /// `APPROACH_TIP_Z`).
+    #[serde(default = "d_approach")]
+    pub approach_tip_height_m: f64,
+    /// Steps holding the approach pose with the fingers opened (default 24, `PRE_STEPS`).
+    #[serde(default = "d_pre")]
+    pub pre_steps: u32,
+    /// Descent speed, m/s (default 0.2, `DESCEND_SPEED`).
+    #[serde(default = "d_speed")]
+    pub descend_speed_mps: f64,
+    /// The descent stops when the fingertips' target height reaches this, m (default 0.003,
+    /// `Z_LIMIT_TIP`).
+    #[serde(default = "d_zlimit")]
+    pub z_limit_tip_m: f64,
+    /// Steps closing the fingers (default 120, `CLOSE_STEPS`).
+    #[serde(default = "d_close")]
+    pub close_steps: u32,
+    /// Lift speed, m/s (default 0.2, `LIFT_SPEED`).
+    #[serde(default = "d_speed")]
+    pub lift_speed_mps: f64,
+    /// Lift steps (default 120, `LIFT_STEPS`: +0.1 m).
+    #[serde(default = "d_lift")]
+    pub lift_steps: u32,
+    /// Steps holding at the top (default 60, `HOLD_STEPS`).
+    #[serde(default = "d_hold")]
+    pub hold_steps: u32,
+    /// Shake during the hold: `null` (default, the reference does not shake).
+    #[serde(default)]
+    pub shake: Option<Shake>,
+    /// Least rise of the object's centre of mass for a success, m (default 0.05,
+    /// `SUCCESS_MIN_LIFT`).
+    #[serde(default = "d_min_lift")]
+    pub success_min_lift_m: f64,
+    /// A contact point counts when its distance is at most this, m (default 0.002: every point of rapier's
+    /// manifolds, whose prediction distance is 0.002 m at `length_unit` 0.1; Bullet's
+    /// `getContactPoints` likewise reports points up to its breaking threshold).
+    #[serde(default = "d_tol")]
+    pub contact_tolerance_m: f64,
+    /// How the world's `solver_iterations` (50, the reference's) run during a trial: `pgs`
+    /// (default) as Bullet runs them with `numSubSteps = 0`, all as Gauss–Seidel iterations
+    /// of one step (rapier: 1 substep × N internal PGS iterations); `substeps` as the settle
+    /// runs them (N rapier TGS substeps, each one PGS iteration).
+    #[serde(default)]
+    pub solver_mode: SolverMode,
+    /// Natural frequency of contact constraints during trials, Hz (default 240; rapier's
+    /// default 30 lets the 10 N pads of 20 g sink about 14 mm into the object, since its
+    /// soft contacts scale with the body's mass: a / ω²). `null` keeps the world's.
+    #[serde(default = "d_contact_hz")]
+    pub contact_natural_frequency_hz: Option<f64>,
+}
+
+/// See [`Protocol::solver_mode`].
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema,
+)]
+#[serde(rename_all = "snake_case")]
+pub enum SolverMode {
+    #[default]
+    Pgs,
+    Substeps,
+}
+
+/// A sideways shake of the palm during the hold.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Shake {
+    /// Amplitude along the palm's closing axis, m (default 0.01).
+    #[serde(default = "d_amp")]
+    pub amplitude_m: f64,
+    /// Frequency, Hz (default 2).
+    #[serde(default = "d_freq")]
+    pub frequency_hz: f64,
+}
+
+fn d_approach() -> f64 {
+    0.15
+}
+fn d_pre() -> u32 {
+    24
+}
+fn d_speed() -> f64 {
+    0.2
+}
+fn d_zlimit() -> f64 {
+    0.003
+}
+fn d_close() -> u32 {
+    120
+}
+fn d_lift() -> u32 {
+    120
+}
+fn d_hold() -> u32 {
+    60
+}
+fn d_min_lift() -> f64 {
+    0.05
+}
+fn d_tol() -> f64 {
+    0.002
+}
+#[allow(clippy::unnecessary_wraps)] // A serde default for an optional field.
+fn d_contact_hz() -> Option<f64> {
+    Some(240.0)
+}
+fn d_amp() -> f64 {
+    0.01
+}
+fn d_freq() -> f64 {
+    2.0
+}
+
+impl Default for Protocol {
+    fn default() -> Self {
+        serde_json::from_str("{}").expect("every field has a default")
+    }
+}
+
+impl Protocol {
+    /// Checks ranges.
+    pub fn validate(&self) -> Result<(), String> {
+        if !(self.approach_tip_height_m > self.z_limit_tip_m
+            && self.descend_speed_mps > 0.0
+            && self.lift_speed_mps >= 0.0
+            && self.success_min_lift_m >= 0.0
+            && self.contact_tolerance_m >= 0.0)
+        {
+            return Err("protocol: need approach_tip_height_m > z_limit_tip_m, positive speeds and non-negative thresholds".into());
+        }
+        Ok(())
+    }
+
+    /// The most descent steps (the reference's `DESCEND_MAX_STEPS`, 177 at the defaults).
+    pub fn descend_max_steps(&self, dt_s: f64) -> u32 {
+        ((self.approach_tip_height_m - self.z_limit_tip_m) / (self.descend_speed_mps * dt_s)).ceil()
+            as u32
+    }
+}
+
+/// What to do: a grasp in world terms.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GraspCommand {
+    /// The target's x and y, m (the depth pixel's 3-D point).
+    pub x_m: f64,
+    pub y_m: f64,
+    /// Yaw of the closing axis about world +z, radians.
+    pub yaw_rad: f64,
+    /// Opening before closing, m.
+    pub opening_m: f64,
+}
+
+/// What happened.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrialOutcome {
+    pub success: bool,
+    /// Rise of the object's centre of mass over its settled height, m.
+    pub lifted_height_m: f64,
+    pub contact_left: bool,
+    pub contact_right: bool,
+    /// Opening between the pads when the close began, m.
+    pub opening_at_close_m: f64,
+    /// Opening at the end, m.
+    pub final_opening_m: f64,
+    /// Descent steps taken (the reference's `n_desc`).
+    pub descend_steps: u32,
+    /// Every physics step of the trial.
+    pub steps: u32,
+    /// Fingertip height above the ground when the descent stopped, m.
+    pub stop_tip_height_m: f64,
+}
+
+/// Called after every step with the world and the gripper (debug recording).
+pub type StepHook<'a> = &'a mut dyn FnMut(&SimWorld, &GripperBodies, u32);
+
+/// A world ready for trials: the settled scene with the gripper added, parked.
+#[derive(Debug, Clone)]
+pub struct TrialWorld {
+    /// The settled world with the parked gripper, restorable any number of times.
+    pub snapshot: grasp_sim::Snapshot,
+    pub gripper: GripperBodies,
+    /// The object trials grasp.
+    pub object: RigidBodyHandle,
+    /// Its settled centre-of-mass height, m.
+    pub object_z0_m: f64,
+}
+
+/// Where the gripper waits between trials (the reference's `GRIPPER_PARK`): 2 m up.
+pub const PARK_HEIGHT_M: f32 = 2.0;
+
+impl TrialWorld {
+    /// Adds the gripper, parked, to a restored copy of `scene_snapshot`; object 0 is the
+    /// target.
+    pub fn new(
+        scene_snapshot: &grasp_sim::Snapshot,
+        geometry: GripperGeometry,
+        drive: GripperDrive,
+    ) -> TrialWorld {
+        let mut w = scene_snapshot.restore();
+        let gripper = GripperBodies::add(
+            &mut w.physics,
+            geometry,
+            drive,
+            Vec3::new(0.0, 0.0, PARK_HEIGHT_M),
+            0.0,
+            geometry.max_opening_m as f32,
+        );
+        let object = w.objects[0].body;
+        let object_z0_m = f64::from(w.physics.bodies[object].center_of_mass().z);
+        TrialWorld {
+            snapshot: w.snapshot(),
+            gripper,
+            object,
+            object_z0_m,
+        }
+    }
+
+    /// Runs one trial on a fresh restore of the settled state.
+    pub fn run(&self, cmd: &GraspCommand, protocol: &Protocol) -> TrialOutcome {
+        self.run_with(cmd, protocol, None)
+    }
+
+    /// [`TrialWorld::run`] with a hook called after every step.
+    pub fn run_with(
+        &self,
+        cmd: &GraspCommand,
+        protocol: &Protocol,
+        mut hook: Option<StepHook<'_>>,
+    ) -> TrialOutcome {
+        let mut world = self.snapshot.restore();
+        let g = self.gripper;
+        let pr = protocol;
+        let n = world.spec.solver_iterations as usize;
+        let ip = &mut world.physics.integration_parameters;
+        match pr.solver_mode {
+            SolverMode::Pgs => {
+                ip.num_solver_iterations = 1;
+                ip.num_internal_pgs_iterations = n;
+            }
+            SolverMode::Substeps => {
+                ip.num_solver_iterations = n;
+                ip.num_internal_pgs_iterations = 1;
+            }
+        }
+        if let Some(hz) = pr.contact_natural_frequency_hz {
+            ip.contact_softness.natural_frequency = hz as f32;
+        }
+        let dt = world.physics.integration_parameters.dt;
+        let ground = world.scene.terrain.height_at(cmd.x_m, cmd.y_m);
+        let tip = g.geometry.tip_offset_m;
+        let yaw = cmd.yaw_rad as f32;
+        let w = cmd.opening_m.clamp(0.0, g.geometry.max_opening_m) as f32;
+        let mut zb = ground + pr.approach_tip_height_m + tip;
+        let at = |z: f64| Vec3::new(cmd.x_m as f32, cmd.y_m as f32, z as f32);
+        g.teleport(&mut world.physics, at(zb), yaw, w);
+        let mut steps = 0u32;
+        let step = |world: &mut SimWorld, steps: &mut u32, hook: &mut Option<StepHook<'_>>| {
+            world.step();
+            *steps += 1;
+            if let Some(h) = hook.as_mut() {
+                h(world, &g, *steps);
+            }
+        };
+        for _ in 0..pr.pre_steps {
+            g.move_palm(&mut world.physics, at(zb), yaw);
+            g.drive_fingers(&mut world.physics, w / 2.0);
+            step(&mut world, &mut steps, &mut hook);
+        }
+        let tol = pr.contact_tolerance_m as f32;
+        let dz = pr.descend_speed_mps * f64::from(dt);
+        let mut descend_steps = 0;
+        for _ in 0..pr.descend_max_steps(f64::from(dt)) {
+            zb -= dz;
+            g.move_palm(&mut world.physics, at(zb), yaw);
+            g.drive_fingers(&mut world.physics, w / 2.0);
+            step(&mut world, &mut steps, &mut hook);
+            descend_steps += 1;
+            if g.any_contact(&world.physics, tol) {
+                break;
+            }
+            if zb - tip - ground <= pr.z_limit_tip_m {
+                break;
+            }
+        }
+        let stop_tip_height_m = zb - tip - ground;
+        let opening_at_close_m = f64::from(g.opening_m(&world.physics));
+        for _ in 0..pr.close_steps {
+            g.move_palm(&mut world.physics, at(zb), yaw);
+            g.drive_fingers(&mut world.physics, 0.0);
+            step(&mut world, &mut steps, &mut hook);
+        }
+        let dl = pr.lift_speed_mps * f64::from(dt);
+        for _ in 0..pr.lift_steps {
+            zb += dl;
+            g.move_palm(&mut world.physics, at(zb), yaw);
+            g.drive_fingers(&mut world.physics, 0.0);
+            step(&mut world, &mut steps, &mut hook);
+        }
+        let (c, s) = (f64::from(yaw.cos()), f64::from(yaw.sin()));
+        for k in 0..pr.hold_steps {
+            let mut p = at(zb);
+            if let Some(sh) = pr.shake {
+                let t = f64::from(k + 1) * f64::from(dt);
+                let off = sh.amplitude_m * (std::f64::consts::TAU * sh.frequency_hz * t).sin();
+                p += Vec3::new((off * c) as f32, (off * s) as f32, 0.0);
+            }
+            g.move_palm(&mut world.physics, p, yaw);
+            g.drive_fingers(&mut world.physics, 0.0);
+            step(&mut world, &mut steps, &mut hook);
+        }
+        let z = f64::from(world.physics.bodies[self.object].center_of_mass().z);
+        let lifted_height_m = z - self.object_z0_m;
+        let contact_left = GripperBodies::touches(
+            &world.physics,
+            g.finger_colliders[0],
+            Some(self.object),
+            tol,
+        );
+        let contact_right = GripperBodies::touches(
+            &world.physics,
+            g.finger_colliders[1],
+            Some(self.object),
+            tol,
+        );
+        TrialOutcome {
+            success: lifted_height_m >= pr.success_min_lift_m && contact_left && contact_right,
+            lifted_height_m,
+            contact_left,
+            contact_right,
+            opening_at_close_m,
+            final_opening_m: f64::from(g.opening_m(&world.physics)),
+            descend_steps,
+            steps,
+            stop_tip_height_m,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_the_reference_constants() {
+        let p = Protocol::default();
+        assert_eq!(p.pre_steps, 24);
+        assert_eq!(p.close_steps, 120);
+        assert_eq!(p.lift_steps, 120);
+        assert_eq!(p.hold_steps, 60);
+        // DESCEND_MAX_STEPS = ceil((0.15 − 0.003) / (0.2 / 240)) = 177.
+        assert_eq!(p.descend_max_steps(1.0 / 240.0), 177);
+        assert!(p.shake.is_none());
+    }
+}

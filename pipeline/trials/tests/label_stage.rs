@@ -1,0 +1,212 @@
+//! The `label` and `execute` kinds in an engine pipeline: determinism across thread counts,
+//! scenes passed through unchanged, manual mode with a debug recording, closed-loop execution.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use grasp_engine::{Plan, Registry, RunOptions, StageContext, StageError, StageKind, StageOutcome};
+use grasp_schema::{GraspRecord, PredictionRecord, SceneRecord, Table};
+use grasp_sim::stage::SimulateStage;
+use grasp_trials::execute::read_executions;
+use grasp_trials::stage::{ExecuteStage, LabelStage};
+
+/// A stand-in for `train`: one prediction per scene, the first labelled grasp.
+#[derive(Debug, Default)]
+struct FakePredict;
+
+impl StageKind for FakePredict {
+    type Params = serde_json::Value;
+    const KIND: &'static str = "fake_predict";
+    fn describe(&self) -> &'static str {
+        "test: predictions from labels"
+    }
+    fn run(&self, _p: &serde_json::Value, ctx: &StageContext) -> Result<(), StageError> {
+        let mut rows = Vec::new();
+        for dir in ctx.input_tables(Table::Grasps) {
+            for g in grasp_io::read_records::<GraspRecord>(&dir)? {
+                if g.grasp_index == 0 {
+                    rows.push(PredictionRecord {
+                        run_id: "r".into(),
+                        phase: "p".into(),
+                        epoch: 0,
+                        checkpoint: "c".into(),
+                        subset: "test".into(),
+                        scene_id: g.scene_id,
+                        x_px: g.x_px,
+                        y_px: g.y_px,
+                        width_px: g.width_px,
+                        jaw_px: g.jaw_px,
+                        theta_rad: g.theta_rad,
+                        score: None,
+                    });
+                }
+            }
+        }
+        let mut w = ctx.writer(Table::Predictions)?;
+        w.write_records(&rows)?;
+        w.finish()?;
+        Ok(())
+    }
+}
+
+fn registry() -> Registry {
+    let mut reg = Registry::new();
+    reg.register(SimulateStage)
+        .register(LabelStage)
+        .register(ExecuteStage)
+        .register(FakePredict);
+    reg
+}
+
+const SIM: &str = "  sim:
+    kind: simulate
+    params:
+      scenes: 3
+      seed: 5
+      ground: { type: plane }
+      rocks: null
+      settle: { min_steps: 480, max_steps: 480 }
+      camera: { intrinsics: { custom: { width_px: 160, height_px: 120, fx: 103.92, fy: 103.92, cx: 79.5, cy: 59.5 } } }
+      lighting: { shadow_map_px: 0 }
+";
+
+fn run(dir: &Path, stages: &str) -> Plan {
+    let path = dir.join("pipeline.yaml");
+    std::fs::write(&path, format!("workspace: ws\nstages:\n{SIM}{stages}")).unwrap();
+    let plan = Plan::load(&path, &registry()).unwrap();
+    let opts = RunOptions {
+        quiet: true,
+        ..RunOptions::default()
+    };
+    let s = grasp_engine::run(&plan, &opts).unwrap();
+    assert!(
+        s.stages.iter().all(|st| st.outcome == StageOutcome::Done),
+        "{:?}",
+        s.stages
+    );
+    plan
+}
+
+fn table_bytes(plan: &Plan, stage: &str, table: &str) -> Vec<Vec<u8>> {
+    let m = plan.workspace.read_manifest(stage).unwrap().unwrap();
+    let dir = plan.workspace.table_dir(stage, &m, table);
+    let mut files: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .collect();
+    files.sort();
+    files.iter().map(|f| std::fs::read(f).unwrap()).collect()
+}
+
+fn label_yaml(threads: usize) -> String {
+    format!(
+        "  label:
+    kind: label
+    inputs: [sim]
+    params: {{ sampling: {{ trials_per_scene: 4 }}, seed: 2, threads: {threads} }}
+"
+    )
+}
+
+#[test]
+fn label_is_deterministic_across_threads_and_passes_scenes_through() {
+    let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let pa = run(a.path(), &label_yaml(1));
+    let pb = run(b.path(), &label_yaml(2));
+    assert_eq!(
+        table_bytes(&pa, "label", "grasps"),
+        table_bytes(&pb, "label", "grasps")
+    );
+    let m = pa.workspace.read_manifest("label").unwrap().unwrap();
+    let grasps: Vec<GraspRecord> =
+        grasp_io::read_records(&pa.workspace.table_dir("label", &m, "grasps")).unwrap();
+    assert_eq!(grasps.len(), 12);
+    for g in &grasps {
+        assert_eq!(g.label_source, "sim_trial");
+        let t = g.trial.as_ref().unwrap();
+        assert!(t.steps > 300 && t.grasp_depth_m > 0.3 && t.grasp_depth_m < 0.41);
+        assert!(g.width_px > 0.0 && g.jaw_px > 0.0);
+        assert_eq!(
+            g.success,
+            t.lifted_height_m >= 0.05 && t.contact_left && t.contact_right
+        );
+    }
+    // The regenerated scenes are the simulate stage's rows exactly.
+    let ms = pa.workspace.read_manifest("sim").unwrap().unwrap();
+    let sim: Vec<SceneRecord> =
+        grasp_io::read_records(&pa.workspace.table_dir("sim", &ms, "scenes")).unwrap();
+    let lab: Vec<SceneRecord> =
+        grasp_io::read_records(&pa.workspace.table_dir("label", &m, "scenes")).unwrap();
+    assert_eq!(sim, lab);
+}
+
+#[test]
+fn manual_mode_records_frames_and_execute_runs_predictions() {
+    let dir = tempfile::tempdir().unwrap();
+    let stages = "  label:
+    kind: label
+    inputs: [sim]
+    params:
+      sampling: { trials_per_scene: 3 }
+      record: { scenes: [0], trials: [0], camera: { every_steps: 100, size_px: [96, 72] } }
+  manual:
+    kind: label
+    inputs: [sim]
+    params:
+      pass_scenes: false
+      manual: [ { scene_index: 1, x_px: 80, y_px: 60, theta_rad: 0.3, opening_m: 0.06 } ]
+  predict:
+    kind: fake_predict
+    inputs: [label]
+  execute:
+    kind: execute
+    inputs: [sim, predict]
+";
+    let plan = run(dir.path(), stages);
+    // The recording: a few PNG frames.
+    let m = plan.workspace.read_manifest("label").unwrap().unwrap();
+    let rec = plan
+        .workspace
+        .output_dir("label")
+        .join(&m.version)
+        .join("debug/scene_000000/trial_000");
+    let frames: Vec<_> = std::fs::read_dir(&rec).unwrap().flatten().collect();
+    assert!(
+        frames.len() >= 4,
+        "{} frames in {}",
+        frames.len(),
+        rec.display()
+    );
+    // Manual: exactly one trial, on scene 1, at the given pixel.
+    let mm = plan.workspace.read_manifest("manual").unwrap().unwrap();
+    assert!(!mm.tables.contains_key("scenes"));
+    let g: Vec<GraspRecord> =
+        grasp_io::read_records(&plan.workspace.table_dir("manual", &mm, "grasps")).unwrap();
+    assert_eq!(g.len(), 1);
+    assert_eq!((g[0].x_px, g[0].y_px), (80.0, 60.0));
+    // Execute: one row per scene, each executed; a label re-run reproduces its outcome.
+    let me = plan.workspace.read_manifest("execute").unwrap().unwrap();
+    let ex = read_executions(
+        &plan
+            .workspace
+            .output_dir("execute")
+            .join(&me.version)
+            .join("executions"),
+    )
+    .unwrap();
+    assert_eq!(ex.len(), 3);
+    assert!(ex.iter().all(|r| r.executed && r.steps > 300));
+    let labels: BTreeMap<String, bool> =
+        grasp_io::read_records::<GraspRecord>(&plan.workspace.table_dir("label", &m, "grasps"))
+            .unwrap()
+            .into_iter()
+            .filter(|g| g.grasp_index == 0)
+            .map(|g| (g.scene_id, g.success))
+            .collect();
+    let same = ex
+        .iter()
+        .filter(|r| labels[&r.scene_id] == r.success)
+        .count();
+    assert!(same >= 2, "{same} of 3 executions reproduce their label");
+}

@@ -1,0 +1,156 @@
+//! Label sanity on parametric tubes (the reference tube, the reference scene): random-trial
+//! success in a plausible band; a centred grasp across the tube succeeds; along its axis or
+//! beside it fails. Also the Robotiq-mapped gripper lifts the tube.
+
+use std::sync::Arc;
+
+use grasp_sim::math::Vec3;
+use grasp_sim::objects::{TubeDims, tube_model};
+use grasp_sim::scene::{SceneSpec, SimScene, generate_scene};
+use grasp_sim::terrain::TerrainSource;
+use grasp_trials::gripper::{GripperDrive, GripperGeometry};
+use grasp_trials::label::{ImageGrasp, Sampling, label_scene};
+use grasp_trials::trial::{GraspCommand, Protocol, SolverMode, TrialWorld};
+
+fn scene(index: u64) -> SimScene {
+    let mut spec = SceneSpec::reference();
+    spec.lighting.shadow_map_px = 0;
+    let terrain = TerrainSource::load(&spec.ground, std::path::Path::new(".")).unwrap();
+    let tube = Arc::new(tube_model("tube", &TubeDims::default()));
+    generate_scene(&spec, &terrain, &tube, 4, index).unwrap()
+}
+
+/// The tube's centre and the yaw of its axis (horizontal projection).
+fn tube_axis(s: &SimScene) -> (Vec3, f64) {
+    let (p, q) = s.world.object_pose(0);
+    let a = q * Vec3::Z;
+    (p, f64::from(a.y).atan2(f64::from(a.x)))
+}
+
+fn world() -> (SimScene, TrialWorld) {
+    let s = scene(0);
+    let tw = TrialWorld::new(
+        &s.snapshot,
+        GripperGeometry::reference(),
+        GripperDrive::default(),
+    );
+    (s, tw)
+}
+
+#[test]
+fn centred_grasp_across_the_tube_succeeds() {
+    let (s, tw) = world();
+    let (p, axis) = tube_axis(&s);
+    let cmd = GraspCommand {
+        x_m: f64::from(p.x),
+        y_m: f64::from(p.y),
+        yaw_rad: axis + std::f64::consts::FRAC_PI_2,
+        opening_m: 0.06,
+    };
+    let o = tw.run(&cmd, &Protocol::default());
+    assert!(o.success, "{o:?}");
+    assert!(o.lifted_height_m > 0.08 && o.contact_left && o.contact_right);
+    // The opening at the end is about the tube's diameter.
+    assert!((o.final_opening_m - 0.02).abs() < 0.006, "{o:?}");
+}
+
+#[test]
+fn grasp_along_the_axis_or_beside_the_tube_fails() {
+    let (s, tw) = world();
+    let (p, axis) = tube_axis(&s);
+    let along = GraspCommand {
+        x_m: f64::from(p.x),
+        y_m: f64::from(p.y),
+        yaw_rad: axis,
+        opening_m: 0.085,
+    };
+    let o = tw.run(&along, &Protocol::default());
+    assert!(!o.success, "along the axis: {o:?}");
+    let side = axis + std::f64::consts::FRAC_PI_2;
+    let beside = GraspCommand {
+        x_m: f64::from(p.x) + 0.05 * side.cos(),
+        y_m: f64::from(p.y) + 0.05 * side.sin(),
+        yaw_rad: side,
+        opening_m: 0.03,
+    };
+    let o = tw.run(&beside, &Protocol::default());
+    assert!(!o.success, "beside: {o:?}");
+    assert!(!o.contact_left && !o.contact_right);
+}
+
+#[test]
+fn random_trials_succeed_at_a_plausible_rate() {
+    // The reference reports about 30 % for random trials on this scene family.
+    let (mut n, mut ok) = (0usize, 0usize);
+    for i in 0..4 {
+        let s = scene(10 + i);
+        let tw = TrialWorld::new(
+            &s.snapshot,
+            GripperGeometry::reference(),
+            GripperDrive::default(),
+        );
+        let sampling = Sampling {
+            trials_per_scene: 8,
+            ..Sampling::default()
+        };
+        for t in label_scene(&s, &tw, &sampling, &Protocol::default(), 1, None) {
+            n += 1;
+            ok += usize::from(t.outcome.success);
+        }
+    }
+    let rate = ok as f64 / n as f64;
+    assert_eq!(n, 32);
+    assert!((0.08..=0.6).contains(&rate), "success rate {rate}");
+}
+
+#[test]
+fn image_grasp_at_the_projected_centre_succeeds() {
+    let (s, tw) = world();
+    let (p, axis) = tube_axis(&s);
+    let (u, v, _) = s.camera.project(p.as_dvec3()).unwrap();
+    // Top-down reference camera: world yaw = image θ.
+    let g = ImageGrasp {
+        x_px: u.round(),
+        y_px: v.round(),
+        theta_rad: axis + std::f64::consts::FRAC_PI_2,
+        opening_m: 0.06,
+    };
+    let t = label_scene(
+        &s,
+        &tw,
+        &Sampling::default(),
+        &Protocol::default(),
+        0,
+        Some(&[g]),
+    );
+    assert_eq!(t.len(), 1);
+    assert!(t[0].outcome.success, "{:?}", t[0].outcome);
+}
+
+#[test]
+fn robotiq_mapped_gripper_lifts_the_tube() {
+    let urdf = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../../shared/data/gripper/pick-place-robot/urdf/robotiq_2f_85.urdf");
+    if !urdf.is_file() {
+        eprintln!("notice: {} missing; skipped", urdf.display());
+        return;
+    }
+    let g = GripperGeometry::from_urdf(&urdf).unwrap();
+    let s = scene(0);
+    let tw = TrialWorld::new(&s.snapshot, g, GripperDrive::default());
+    let (p, axis) = tube_axis(&s);
+    let cmd = GraspCommand {
+        x_m: f64::from(p.x),
+        y_m: f64::from(p.y),
+        yaw_rad: axis + std::f64::consts::FRAC_PI_2,
+        opening_m: 0.06,
+    };
+    // Known limit: with the long Robotiq fingers the one-substep `pgs` mode loses the pads;
+    // TGS substeps hold them.
+    let protocol = Protocol {
+        solver_mode: SolverMode::Substeps,
+        ..Protocol::default()
+    };
+    let o = tw.run(&cmd, &protocol);
+    assert!(o.success, "{g:?} {o:?}");
+}
