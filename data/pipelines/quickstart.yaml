@@ -29,3 +29,53 @@ stages:
     inputs: [jacquard]
     description: Two augmented 224×224 copies of every Jacquard view, labels transformed exactly.
     params: { copies: 2, seed: 7, transform: { output_size: [224, 224] } }
+  objects:
+    kind: objects
+    description: Three parametric sample tubes and two YCB tools (V-HACD collision parts, mass, inertia, URDF).
+    params:
+      tubes: { count: 3 }
+      seed: 7
+      meshes:
+        - { path: ../../../shared/data/ycb/pybullet_object_models/ycb_objects/YcbBanana/textured_simple_reoriented.obj, scale: { factor: 1.0 } }
+        - { path: ../../../shared/data/ycb/pybullet_object_models/ycb_objects/YcbMasterChefCan/textured_simple_reoriented.obj, scale: { factor: 1.0 }, density_kg_m3: 400 }
+  sim:
+    kind: simulate
+    inputs: [objects]
+    description: Mars scenes on the HiRISE DTM crop with rocks and a low sun.
+    params:
+      scenes: 24
+      seed: 7
+      physics: { gravity: mars }
+      ground: { type: dem, path: ../../../shared/data/terrain/mars_hirise/examples/data/mars_dtm.npy, metres_per_px: 1.01, cell_m: 0.01, vertical_scale: 0.25 }
+      rocks: { count: 6, radius_m: [0.004, 0.02] }
+      lighting: { sun_elevation_deg: [10, 35] }
+  head:
+    kind: train
+    inputs: [jacquard, splits]
+    description: Phase 1 of the reference schedule at small scale, head only on public data.
+    params: &small
+      arch: resnet18
+      image_size: 112
+      head_hidden: 256
+      freeze: backbone
+      batch_size: 8
+      epochs: 3
+      split: { scheme: object_wise_5fold, fold: 1 }
+      optimizer: { kind: adam, lr: 0.001 }
+      seed: 7
+  full:
+    kind: train
+    inputs: [head, jacquard, splits]
+    description: Phase 2, the whole network from phase 1's best checkpoint.
+    params:
+      <<: *small
+      freeze: none
+      init_from: head
+      optimizer: { kind: adam, lr: 0.0002 }
+  evaluate:
+    kind: evaluate
+    inputs: [full, jacquard]
+  report:
+    kind: report
+    inputs: [jacquard, cornell, graspnet, splits, augmented, sim, head, full, evaluate]
+    params: { title: grasp quickstart }

@@ -7,6 +7,11 @@ pub fn registry() -> Registry {
     let mut r = Registry::new();
     r.register(grasp_ingest::stage::IngestStage)
         .register(grasp_ingest::stage::SplitStage)
-        .register(grasp_augment::Augment);
+        .register(grasp_augment::Augment)
+        .register(grasp_sim::stage::ObjectsStage)
+        .register(grasp_sim::stage::SimulateStage)
+        .register(grasp_train::Train)
+        .register(grasp_eval::EvaluateStage)
+        .register(grasp_report::ReportStage);
     r
 }

@@ -41,6 +41,8 @@ enum Command {
     Sql(commands::sql::SqlArgs),
     /// Row count, schema and a few rows of a table.
     Inspect(commands::inspect::InspectArgs),
+    /// Predict the top-1 grasp rectangle of one image with a trained checkpoint.
+    Predict(commands::predict::PredictArgs),
     /// Benchmarks; each prints its headline figure last, as `<name>: <value> <unit>`.
     Bench(commands::bench::BenchArgs),
 }
@@ -70,6 +72,7 @@ fn main() -> ExitCode {
         Command::Schema(args) => commands::schema::schema(&args),
         Command::Sql(args) => commands::sql::sql(&args),
         Command::Inspect(args) => commands::inspect::inspect(&args),
+        Command::Predict(args) => commands::predict::predict(&args),
         Command::Bench(args) => commands::bench::bench(&args),
     };
     match result {

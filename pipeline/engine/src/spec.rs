@@ -61,7 +61,7 @@ impl SpecFile {
 
     /// Parses pipeline text (`path` is used in messages and to resolve relative paths).
     pub fn parse(path: &Path, text: String) -> Result<SpecFile, EngineError> {
-        let spec: PipelineSpec = serde_yaml_ng::from_str(&text).map_err(|e| {
+        let spec: PipelineSpec = Self::deserialize(&text).map_err(|e| {
             let (line, column) = e.location().map_or((1, 1), |l| (l.line(), l.column()));
             // serde_yaml_ng appends " at line L column C"; we put the location in front.
             let message = e.to_string();
@@ -81,6 +81,18 @@ impl SpecFile {
             text,
             spec,
         })
+    }
+
+    /// YAML → spec. Merge keys (`<<: *anchor`, to share params between stages) are expanded
+    /// first; only files that use them take that path, since a value-level error carries no
+    /// location.
+    fn deserialize(text: &str) -> Result<PipelineSpec, serde_yaml_ng::Error> {
+        if !text.contains("<<") {
+            return serde_yaml_ng::from_str(text);
+        }
+        let mut value: serde_yaml_ng::Value = serde_yaml_ng::from_str(text)?;
+        value.apply_merge()?;
+        serde_yaml_ng::from_value(value)
     }
 
     /// An error located at a stage's line (or the file's first line if it cannot be found).

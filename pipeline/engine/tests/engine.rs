@@ -189,6 +189,19 @@ fn parse_err(yaml: &str) -> String {
 }
 
 #[test]
+fn merge_keys_share_params_between_stages() {
+    let yaml = "workspace: ws\nstages:\n  a: { kind: count, params: &p { rows: 7, label: x } }\n  b:\n    kind: count\n    params: { <<: *p, label: y }\n";
+    let file = SpecFile::parse(Path::new("pipeline.yaml"), yaml.to_owned()).unwrap();
+    let b = &file.spec.stages["b"].params;
+    assert_eq!(b["rows"], serde_json::json!(7));
+    assert_eq!(b["label"], serde_json::json!("y"));
+    Plan::from_spec(&file, &registry()).unwrap();
+    // An unknown key next to a merge is still refused, naming the stage.
+    let bad = "workspace: ws\nstages:\n  a: { kind: count, params: &p { rows: 7 } }\n  b:\n    kind: count\n    params: { <<: *p, rowz: 1 }\n";
+    assert!(parse_err(bad).contains("stage `b`"), "{}", parse_err(bad));
+}
+
+#[test]
 fn parse_and_validation_errors_name_file_line_and_stage() {
     insta::assert_snapshot!("unknown_top_key", parse_err("workspace: ws\nstagez: {}\n"));
     insta::assert_snapshot!(

@@ -50,6 +50,7 @@ pub mod stage;
 mod walk;
 
 pub use error::IngestError;
+pub use raster::read_tiff_f32;
 
 /// A dataset format.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]

@@ -174,7 +174,7 @@ pub(crate) fn zero_outside(depth: &mut [f32], fg: &[bool]) {
 }
 
 /// A single-channel floating-point TIFF as `f32` (width, height, row-major values).
-pub(crate) fn read_tiff_f32(path: &Path) -> Result<(u32, u32, Vec<f32>), IngestError> {
+pub fn read_tiff_f32(path: &Path) -> Result<(u32, u32, Vec<f32>), IngestError> {
     use tiff::decoder::{Decoder, DecodingResult};
     let bytes = read(path)?;
     let err = |source| IngestError::Tiff {

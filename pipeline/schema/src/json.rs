@@ -2,7 +2,7 @@
 
 use std::fmt::Write as _;
 
-use arrow::datatypes::{DataType, Field};
+use arrow::datatypes::{DataType, Field, Schema};
 use serde_json::{Value, json};
 
 use crate::{META_DOC, SCHEMA_VERSION, Table};
@@ -34,11 +34,16 @@ fn type_json(data_type: &DataType) -> Value {
 
 /// The JSON description of a table's schema, as committed under `schemas/`.
 pub fn schema_json(table: Table) -> String {
-    let schema = table.schema();
+    table_json(table.name(), table.doc(), &table.schema())
+}
+
+/// The JSON description of any table's schema (the core tables and the tables a stage crate
+/// defines, e.g. `objects` or `matches`), in the committed `schemas/<table>.json` form.
+pub fn table_json(name: &str, doc: &str, schema: &Schema) -> String {
     let v = json!({
-        "table": table.name(),
+        "table": name,
         "schema_version": SCHEMA_VERSION,
-        "doc": table.doc(),
+        "doc": doc,
         "fields": schema.fields().iter().map(|f| field_json(f)).collect::<Vec<_>>(),
     });
     let mut s = serde_json::to_string_pretty(&v).expect("json");
@@ -62,8 +67,16 @@ pub fn type_text(data_type: &DataType) -> String {
     }
 }
 
-/// `schemas/README.md`: the conventions and a table of every column.
+/// `schemas/README.md`: the conventions and a table of every column of the core tables.
 pub fn readme_markdown() -> String {
+    readme_markdown_with(&[])
+}
+
+/// A table that a stage crate defines outside the core six: (name, doc, schema).
+pub type StageTable = (&'static str, &'static str, std::sync::Arc<Schema>);
+
+/// [`readme_markdown`] followed by the stage crates' tables (`objects`, `matches`, …).
+pub fn readme_markdown_with(stage_tables: &[StageTable]) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
@@ -73,10 +86,17 @@ pub fn readme_markdown() -> String {
          `grasp.table` in its key-value metadata.\n"
     );
     s.push_str(CONVENTIONS);
-    for table in Table::ALL {
-        let _ = writeln!(s, "\n## `{}`\n\n{}\n", table.name(), table.doc());
+    let core = Table::ALL.map(|t| (t.name(), t.doc(), t.schema()));
+    for (i, (name, doc, schema)) in core.iter().chain(stage_tables).enumerate() {
+        if i == core.len() {
+            s.push_str(
+                "\n# Stage tables\n\nTables of one stage kind each, defined in that stage's crate \
+                 and written with the same metadata.\n",
+            );
+        }
+        let _ = writeln!(s, "\n## `{name}`\n\n{doc}\n");
         s.push_str("| column | type | nullable | meaning |\n|---|---|---|---|\n");
-        for field in table.schema().fields() {
+        for field in schema.fields() {
             let _ = writeln!(
                 s,
                 "| `{}` | `{}` | {} | {} |",

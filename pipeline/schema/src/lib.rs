@@ -24,7 +24,9 @@ use arrow::datatypes::Schema;
 use arrow::record_batch::RecordBatch;
 
 pub use depth::{decode_depth_m, encode_depth_m};
-pub use json::{readme_markdown, schema_json, type_text};
+pub use json::{
+    StageTable, readme_markdown, readme_markdown_with, schema_json, table_json, type_text,
+};
 pub use records::{
     GraspRecord, Image, MetricRecord, PredictionRecord, Record, RunRecord, SceneRecord, SimEnv,
     SplitRecord, TrialDetails, content_id, from_batch, to_batch,

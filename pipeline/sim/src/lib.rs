@@ -9,8 +9,8 @@
 //! - [`world`]: the rapier3d world, settling, snapshots.
 //! - [`scene`]: scene creation (drop, settle, render) and its `scenes` rows.
 //! - [`stage`]: the `objects` and `simulate` stage kinds.
-//! - [`objects_table`]: the `objects` table (schema and record, here until it moves to
-//!   `grasp-schema`).
+//! - [`objects_table`]: the `objects` stage table (schema and record; described in
+//!   `schemas/objects.json`).
 //! - [`bench`]: render and scene throughput for `grasp bench render|scene`.
 //!
 //! A pipeline with both stages (every param has a documented default):

@@ -1,7 +1,8 @@
 //! The `objects` table: one row per object model the `objects` stage made.
 //!
-//! Defined here for now (Arrow schema with a doc on every field, and a serde record, in the
-//! style of `grasp-schema`); it is written with a plain Parquet `ArrowWriter` to
+//! A stage table: defined in this crate (Arrow schema with a doc on every field, and a serde
+//! record, in the style of `grasp-schema`), described in the committed `schemas/objects.json`
+//! by `grasp schema --write schemas`; it is written with a plain Parquet `ArrowWriter` to
 //! `objects/part-00000.parquet` in the stage output.
 
 use std::collections::HashMap;
@@ -14,6 +15,10 @@ use serde::{Deserialize, Serialize};
 
 /// Name of the table (its folder in a stage output).
 pub const OBJECTS_TABLE: &str = "objects";
+
+/// What the table holds (the doc of `schemas/objects.json`).
+pub const OBJECTS_DOC: &str = "One row per object model of an `objects` stage: parametric tubes \
+    and converted meshes, with their collision parts, mass and inertia, and the files of the model.";
 
 /// One row of `objects`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -44,6 +44,77 @@ pub enum BenchWhat {
         #[arg(long, default_value_t = 5)]
         repeats: usize,
     },
+    /// Frames per second (640×480 RGB + depth + mask) on one core and on all cores (reference:
+    /// PyBullet's `TinyRenderer` in `../shared/anchors/bench_pybullet_grasp.py`).
+    Render {
+        #[arg(long, default_value_t = 60)]
+        frames: usize,
+        /// Scene: `reference` (the anchor's plane, tube and camera), `reference-unshadowed`
+        /// (the same without shadows, like `TinyRenderer`) or `default` (regolith, rocks, D435).
+        #[arg(long, default_value = "reference")]
+        scene: String,
+    },
+    /// Settled scenes per second (drop, settle, render) on one core and on all cores.
+    Scene {
+        #[arg(long, default_value_t = 20)]
+        scenes: usize,
+        /// As for `render`.
+        #[arg(long, default_value = "reference")]
+        scene: String,
+    },
+    /// Training images per second (`SGD` step, `MSE` loss) and inference images per second,
+    /// all cores (reference: `../shared/anchors/bench_torch_train.py`, PyTorch with oneDNN).
+    Train {
+        /// resnet18, resnet34 or resnet50.
+        #[arg(long, default_value = "resnet50")]
+        arch: String,
+        #[arg(long, default_value_t = 32)]
+        batch: usize,
+        /// Input side, pixels.
+        #[arg(long, default_value_t = 224)]
+        size: usize,
+        /// Timed training steps (after one untimed).
+        #[arg(long, default_value_t = 3)]
+        steps: usize,
+    },
+    /// The heatmap query over a `matches`-like table of `--rows` rows (reference: `DuckDB`,
+    /// `../shared/anchors/bench_heatmap_sql.py`), median of 5 runs.
+    Sql {
+        #[arg(long, default_value_t = 10_000_000)]
+        rows: usize,
+    },
+}
+
+fn bench_scene(name: &str) -> Result<grasp_sim::bench::BenchScene> {
+    use grasp_sim::bench::BenchScene;
+    Ok(match name {
+        "reference" => BenchScene::Reference,
+        "reference-unshadowed" => BenchScene::ReferenceUnshadowed,
+        "default" => BenchScene::Default,
+        other => anyhow::bail!(
+            "unknown bench scene `{other}` (reference, reference-unshadowed, default)"
+        ),
+    })
+}
+
+fn throughput_lines(
+    out: &mut impl Write,
+    what: &str,
+    t: &grasp_sim::bench::Throughput,
+) -> std::io::Result<()> {
+    let cpu = t
+        .one_core_per_cpu_s
+        .map_or_else(String::new, |v| format!(", {v:.1} per CPU-second"));
+    writeln!(
+        out,
+        "one core: {:.1} {what} per s{cpu} ({} items)",
+        t.one_core_per_s, t.items
+    )?;
+    writeln!(
+        out,
+        "all cores ({} threads): {:.1} {what} per s",
+        t.threads, t.all_cores_per_s
+    )
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -135,6 +206,56 @@ pub fn bench(args: &BenchArgs) -> Result<()> {
                 peak_rss_mib().unwrap_or(0)
             )?;
             writeln!(out, "ingest: {:.1} views per s", r.views_per_s())?;
+        }
+        BenchWhat::Render { frames, scene } => {
+            let t = grasp_sim::bench::bench_render(*frames, bench_scene(scene)?);
+            throughput_lines(&mut out, "frames", &t)?;
+            writeln!(out, "render: {:.1} frames per s", t.one_core_per_s)?;
+        }
+        BenchWhat::Scene { scenes, scene } => {
+            let t = grasp_sim::bench::bench_scene(*scenes, bench_scene(scene)?);
+            throughput_lines(&mut out, "scenes", &t)?;
+            writeln!(out, "scene: {:.2} scenes per s", t.one_core_per_s)?;
+        }
+        BenchWhat::Train {
+            arch,
+            batch,
+            size,
+            steps,
+        } => {
+            let arch = match arch.as_str() {
+                "resnet18" => grasp_train::Arch::Resnet18,
+                "resnet34" => grasp_train::Arch::Resnet34,
+                "resnet50" => grasp_train::Arch::Resnet50,
+                other => anyhow::bail!("unknown arch `{other}` (resnet18, resnet34, resnet50)"),
+            };
+            let infer1 = grasp_train::bench::bench_infer(arch, 1, *size, 2, 10)?;
+            writeln!(
+                out,
+                "inference batch 1: {:.1} ms latency ({infer1})",
+                infer1.median_s * 1e3
+            )?;
+            let infer = grasp_train::bench::bench_infer(arch, *batch, *size, 1, 3)?;
+            writeln!(out, "inference batch {batch}: {infer}")?;
+            let train = grasp_train::bench::bench_train(arch, *batch, *size, 1, *steps)?;
+            if let Some([fwd, bwd, upd]) = train.phases_s {
+                writeln!(
+                    out,
+                    "training step: forward {fwd:.2} s, backward {bwd:.2} s, update {upd:.2} s"
+                )?;
+            }
+            writeln!(out, "training: {train}")?;
+            writeln!(out, "inference: {:.2} images per s", infer.images_per_s)?;
+            writeln!(out, "train: {:.2} images per s", train.images_per_s)?;
+        }
+        BenchWhat::Sql { rows } => {
+            let b = grasp_eval::bench_heatmap(*rows)?;
+            writeln!(
+                out,
+                "heatmap over {} rows ({} images, {} partitions): runs {:?} s",
+                b.rows, b.images, b.partitions, b.runs_s
+            )?;
+            writeln!(out, "sql: {:.3} s", b.median_s)?;
         }
     }
     Ok(())

@@ -8,7 +8,8 @@ use grasp_schema::Table;
 
 #[derive(Debug, clap::Args)]
 pub struct SchemaArgs {
-    /// Only this table (scenes, grasps, predictions, metrics, runs, splits).
+    /// Only this table (scenes, grasps, predictions, metrics, runs, splits, or a stage table:
+    /// objects, matches).
     pub table: Option<String>,
     /// Write every generated file (`<table>.json`, `README.md`, `pipeline.schema.json`) into DIR.
     #[arg(long, value_name = "DIR", conflicts_with = "check")]
@@ -18,13 +19,46 @@ pub struct SchemaArgs {
     pub check: Option<PathBuf>,
 }
 
+/// The tables that stage crates define beside the core six of `grasp-schema`.
+pub fn stage_tables() -> Vec<grasp_schema::StageTable> {
+    vec![
+        (
+            grasp_sim::objects_table::OBJECTS_TABLE,
+            grasp_sim::objects_table::OBJECTS_DOC,
+            grasp_sim::objects_table::objects_schema(),
+        ),
+        (
+            grasp_eval::MATCHES,
+            grasp_eval::MATCHES_DOC,
+            grasp_eval::matches_schema(),
+        ),
+    ]
+}
+
+/// Every table's name and its `schemas/<table>.json` text: the core tables, then the stage tables.
+fn table_files() -> Vec<(String, String)> {
+    let core = Table::ALL
+        .iter()
+        .map(|t| (t.name().to_owned(), grasp_schema::schema_json(*t)));
+    let stage = stage_tables().into_iter().map(|(name, doc, schema)| {
+        (
+            name.to_owned(),
+            grasp_schema::table_json(name, doc, &schema),
+        )
+    });
+    core.chain(stage).collect()
+}
+
 /// Every generated file of the `schemas/` folder: (file name, contents).
 pub fn generated_files() -> Vec<(String, String)> {
-    let mut files: Vec<(String, String)> = Table::ALL
-        .iter()
-        .map(|t| (format!("{}.json", t.name()), grasp_schema::schema_json(*t)))
+    let mut files: Vec<(String, String)> = table_files()
+        .into_iter()
+        .map(|(name, text)| (format!("{name}.json"), text))
         .collect();
-    files.push(("README.md".into(), grasp_schema::readme_markdown()));
+    files.push((
+        "README.md".into(),
+        grasp_schema::readme_markdown_with(&stage_tables()),
+    ));
     let mut pipeline = serde_json::to_string_pretty(&grasp_engine::spec::pipeline_json_schema(
         &crate::kinds::registry(),
     ))
@@ -66,23 +100,24 @@ pub fn schema(args: &SchemaArgs) -> Result<()> {
         return Ok(());
     }
     let mut out = std::io::stdout().lock();
+    let tables = table_files();
     match &args.table {
         Some(name) => {
-            let t = Table::from_name(name).with_context(|| {
+            let (_, text) = tables.iter().find(|(n, _)| n == name).with_context(|| {
                 format!(
                     "unknown table `{name}` (tables: {})",
-                    Table::ALL
+                    tables
                         .iter()
-                        .map(|t| t.name())
+                        .map(|(n, _)| n.as_str())
                         .collect::<Vec<_>>()
                         .join(", ")
                 )
             })?;
-            out.write_all(grasp_schema::schema_json(t).as_bytes())?;
+            out.write_all(text.as_bytes())?;
         }
         None => {
-            for t in Table::ALL {
-                out.write_all(grasp_schema::schema_json(t).as_bytes())?;
+            for (_, text) in &tables {
+                out.write_all(text.as_bytes())?;
             }
         }
     }

@@ -1,0 +1,195 @@
+//! Image grids with grasp rectangles drawn over them: the dataset card's sample grid and the
+//! prediction overlays. Ground truth green, predictions red, the predicted finger pads'
+//! projection (the two rectangle sides across the opening axis, where the pads close) blue.
+
+use std::path::Path;
+
+use grasp_geom::GraspRect;
+use image::RgbImage;
+use image::imageops::FilterType;
+use plotters::prelude::*;
+
+use super::{PlotError, de, font};
+
+/// Colours of the overlays.
+pub const GT_COLOUR: RGBColor = RGBColor(0, 200, 60);
+pub const PRED_COLOUR: RGBColor = RGBColor(230, 20, 20);
+pub const PAD_COLOUR: RGBColor = RGBColor(30, 90, 255);
+
+/// One image of a grid.
+#[derive(Debug, Clone)]
+pub struct Tile {
+    pub image: RgbImage,
+    /// Up to two lines under the image.
+    pub label: Vec<String>,
+    pub gt: Vec<GraspRect>,
+    pub preds: Vec<GraspRect>,
+    /// Whether the prediction is correct (frames the tile green or red), when known.
+    pub verdict: Option<bool>,
+}
+
+/// A grid of tiles.
+#[derive(Debug, Clone)]
+pub struct ImageGrid {
+    pub title: String,
+    pub tiles: Vec<Tile>,
+    /// Longest side of a tile's image, pixels.
+    pub tile_px: u32,
+    pub columns: usize,
+}
+
+const PAD: u32 = 10;
+const HEADER: u32 = 64;
+const LABEL: u32 = 40;
+
+fn to_px(r: &GraspRect, scale: f64, ox: i32, oy: i32) -> Vec<(i32, i32)> {
+    r.corners()
+        .iter()
+        .map(|c| {
+            (
+                ox + (c[0] * scale).round() as i32,
+                oy + (c[1] * scale).round() as i32,
+            )
+        })
+        .collect()
+}
+
+impl ImageGrid {
+    fn layout(&self) -> (usize, usize, u32, u32) {
+        let cols = self.columns.clamp(1, self.tiles.len().max(1));
+        let rows = self.tiles.len().div_ceil(cols).max(1);
+        let w = PAD + cols as u32 * (self.tile_px + PAD);
+        let h = HEADER + rows as u32 * (self.tile_px + LABEL + PAD) + PAD;
+        (cols, rows, w.max(640), h)
+    }
+
+    /// Writes the grid as a PNG.
+    pub fn write_png(&self, path: &Path) -> Result<(u32, u32), PlotError> {
+        crate::font::ensure().map_err(PlotError::Font)?;
+        let (cols, _, w, h) = self.layout();
+        let mut canvas = RgbImage::from_pixel(w, h, image::Rgb([255, 255, 255]));
+        let mut placed = Vec::new();
+        for (k, t) in self.tiles.iter().enumerate() {
+            let (c, r) = ((k % cols) as u32, (k / cols) as u32);
+            let (x0, y0) = (
+                PAD + c * (self.tile_px + PAD),
+                HEADER + r * (self.tile_px + LABEL + PAD),
+            );
+            let (iw, ih) = t.image.dimensions();
+            let scale = f64::from(self.tile_px) / f64::from(iw.max(ih).max(1));
+            let (tw, th) = (
+                ((f64::from(iw) * scale).round() as u32).max(1),
+                ((f64::from(ih) * scale).round() as u32).max(1),
+            );
+            let thumb = image::imageops::resize(&t.image, tw, th, FilterType::Triangle);
+            image::imageops::overlay(&mut canvas, &thumb, i64::from(x0), i64::from(y0));
+            placed.push((x0, y0, tw, th, scale));
+        }
+        let mut buf = canvas.into_raw();
+        {
+            let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+            let err = |message: String| PlotError::Draw {
+                what: path.display().to_string(),
+                message,
+            };
+            root.draw(&Text::new(self.title.clone(), (PAD as i32, 10), font(20.0)))
+                .map_err(de)
+                .map_err(err)?;
+            let legend = [
+                (GT_COLOUR, "ground truth"),
+                (PRED_COLOUR, "prediction"),
+                (PAD_COLOUR, "finger pads (prediction)"),
+            ];
+            let show_pred = self.tiles.iter().any(|t| !t.preds.is_empty());
+            let mut lx = PAD as i32;
+            for (colour, text) in legend.iter().take(if show_pred { 3 } else { 1 }) {
+                root.draw(&PathElement::new(
+                    vec![(lx, 46), (lx + 24, 46)],
+                    colour.stroke_width(4),
+                ))
+                .map_err(de)
+                .map_err(err)?;
+                root.draw(&Text::new(*text, (lx + 30, 38), font(14.0)))
+                    .map_err(de)
+                    .map_err(err)?;
+                lx += 40 + 9 * text.len() as i32;
+            }
+            for (t, &(x0, y0, tw, th, scale)) in self.tiles.iter().zip(&placed) {
+                let (ox, oy) = (x0 as i32, y0 as i32);
+                // Clip drawing to the thumbnail.
+                let area = root.clone().shrink((x0, y0), (tw, th));
+                let local = |r: &GraspRect| to_px(r, scale, 0, 0);
+                for g in &t.gt {
+                    let mut p = local(g);
+                    p.push(p[0]);
+                    area.draw(&PathElement::new(p, GT_COLOUR.stroke_width(1)))
+                        .map_err(de)
+                        .map_err(err)?;
+                }
+                for g in &t.preds {
+                    let p = local(g);
+                    let mut closed = p.clone();
+                    closed.push(p[0]);
+                    area.draw(&PathElement::new(closed, PRED_COLOUR.stroke_width(3)))
+                        .map_err(de)
+                        .map_err(err)?;
+                    for (a, b) in [(1, 2), (3, 0)] {
+                        area.draw(&PathElement::new(
+                            vec![p[a], p[b]],
+                            PAD_COLOUR.stroke_width(4),
+                        ))
+                        .map_err(de)
+                        .map_err(err)?;
+                    }
+                }
+                if let Some(ok) = t.verdict {
+                    let c = if ok { GT_COLOUR } else { PRED_COLOUR };
+                    root.draw(&Rectangle::new(
+                        [(ox - 3, oy - 3), (ox + tw as i32 + 2, oy + th as i32 + 2)],
+                        c.stroke_width(3),
+                    ))
+                    .map_err(de)
+                    .map_err(err)?;
+                }
+                for (i, line) in t.label.iter().take(2).enumerate() {
+                    root.draw(&Text::new(
+                        fit(line, (self.tile_px as usize) * 10 / 68),
+                        (ox, oy + th as i32 + 4 + 17 * i as i32),
+                        font(13.0),
+                    ))
+                    .map_err(de)
+                    .map_err(err)?;
+                }
+            }
+            root.present().map_err(de).map_err(err)?;
+        }
+        let img = RgbImage::from_raw(w, h, buf).expect("buffer of the canvas size");
+        img.save_with_format(path, image::ImageFormat::Png)
+            .map_err(|source| PlotError::Image {
+                what: path.display().to_string(),
+                source,
+            })?;
+        Ok((w, h))
+    }
+}
+
+/// `s` cut to `max` characters, with an ellipsis when cut.
+pub fn fit(s: &str, max: usize) -> String {
+    if s.chars().count() <= max {
+        s.to_owned()
+    } else {
+        let mut t: String = s.chars().take(max.saturating_sub(1)).collect();
+        t.push('…');
+        t
+    }
+}
+
+/// Decodes a PNG (the `rgb` column of `scenes`) into RGB.
+pub fn decode_png(bytes: &[u8], what: &str) -> Result<RgbImage, PlotError> {
+    image::load_from_memory_with_format(bytes, image::ImageFormat::Png)
+        .map(|i| i.to_rgb8())
+        .map_err(|source| PlotError::Image {
+            what: what.to_owned(),
+            source,
+        })
+}

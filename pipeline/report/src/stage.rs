@@ -1,0 +1,982 @@
+//! The `report` stage kind.
+
+use std::collections::{BTreeMap, BTreeSet, HashMap};
+use std::path::{Path, PathBuf};
+
+use datafusion::prelude::SessionContext;
+use grasp_engine::{StageContext, StageError, StageKind};
+use grasp_eval::queries::{self, Query, STANDARD_CELL, T_ANG, T_IOU};
+use grasp_geom::GraspRect;
+use serde::{Deserialize, Serialize};
+
+use crate::frame::{Frame, Group};
+use crate::html::{self, Block, Section, ShownSql};
+use crate::plot::{
+    self, BarPanel, Bars, CurvePanel, CurveSeries, Figure, Heatmap, HistPanel, Histograms,
+    ImageGrid, LearningCurves, Tile, Violin, ViolinColumn,
+};
+
+/// Params of a `report` stage.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ReportParams {
+    /// Title of the page (default `grasp report`).
+    #[serde(default = "default_title")]
+    pub title: String,
+    /// Also write an SVG beside every chart's PNG (default true). Image grids are PNG only.
+    #[serde(default = "yes")]
+    pub svg: bool,
+    /// Scenes in the dataset card's sample grid, spread over the sources (default 12).
+    #[serde(default = "default_samples")]
+    pub samples: usize,
+    /// Images per run and subset in the prediction overlays (default 8).
+    #[serde(default = "default_overlays")]
+    pub overlays: usize,
+    /// Longest side of an image tile in the grids, pixels (default 256).
+    #[serde(default = "default_tile_px")]
+    pub tile_px: u32,
+    /// Rows shown of each table in the page (default 60; the queries give all of them).
+    #[serde(default = "default_table_rows")]
+    pub table_rows: usize,
+}
+
+fn default_title() -> String {
+    "grasp report".into()
+}
+fn yes() -> bool {
+    true
+}
+fn default_samples() -> usize {
+    12
+}
+fn default_overlays() -> usize {
+    8
+}
+fn default_tile_px() -> u32 {
+    256
+}
+fn default_table_rows() -> usize {
+    60
+}
+
+impl Default for ReportParams {
+    fn default() -> Self {
+        ReportParams {
+            title: default_title(),
+            svg: true,
+            samples: default_samples(),
+            overlays: default_overlays(),
+            tile_px: default_tile_px(),
+            table_rows: default_table_rows(),
+        }
+    }
+}
+
+/// Writes `report/index.html`: plots and tables of its input stages' tables, each with the SQL
+/// that made it, in sections data (`scenes`, `grasps`, `splits`), training (`metrics`) and
+/// evaluation (`matches`, `predictions`), each present when its tables are.
+#[derive(Debug, Default)]
+pub struct ReportStage;
+
+impl StageKind for ReportStage {
+    type Params = ReportParams;
+    const KIND: &'static str = "report";
+
+    fn describe(&self) -> &'static str {
+        "an HTML report (report/index.html, PNG and SVG plots) of its inputs' tables: data, training, evaluation"
+    }
+
+    fn validate(&self, p: &ReportParams, inputs: &BTreeMap<String, String>) -> Result<(), String> {
+        if inputs.is_empty() {
+            return Err("a report stage needs inputs: the stages whose tables it reports".into());
+        }
+        if !(64..=1024).contains(&p.tile_px) {
+            return Err(format!("tile_px must be in 64..=1024, got {}", p.tile_px));
+        }
+        if p.samples > 200 || p.overlays > 200 {
+            return Err("samples and overlays are at most 200".into());
+        }
+        Ok(())
+    }
+
+    fn run(&self, params: &ReportParams, ctx: &StageContext) -> Result<(), StageError> {
+        let rt = tokio::runtime::Builder::new_multi_thread()
+            .enable_all()
+            .build()
+            .map_err(|e| StageError::Other(Box::new(e)))?;
+        let index = ctx.out_path("report/index.html")?;
+        let dir = index.parent().expect("report folder").to_owned();
+        let figures = rt.block_on(async {
+            let (sql, tables) = grasp_eval::sql::session_for_inputs(&ctx.inputs)
+                .await
+                .map_err(|e| StageError::Other(Box::new(e)))?;
+            ctx.info(format!(
+                "tables: {}",
+                tables.iter().cloned().collect::<Vec<_>>().join(", ")
+            ));
+            let inputs: Vec<String> = ctx
+                .inputs
+                .iter()
+                .map(|i| format!("{} ({})", i.stage, i.kind))
+                .collect();
+            let mut report = Report {
+                ctx: sql,
+                tables,
+                params: params.clone(),
+                dir,
+                figures: Vec::new(),
+            };
+            report.build(&index, &ctx.stage, &inputs).await?;
+            Ok::<_, StageError>(report.figures)
+        })?;
+        ctx.info(format!("{} figures: {}", figures.len(), index.display()));
+        Ok(())
+    }
+}
+
+/// One written figure, for `report/figures.json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct FigureEntry {
+    pub section: &'static str,
+    pub kind: &'static str,
+    pub title: String,
+    pub png: String,
+    pub svg: Option<String>,
+    pub sql: Vec<String>,
+}
+
+struct Report {
+    ctx: SessionContext,
+    tables: BTreeSet<String>,
+    params: ReportParams,
+    dir: PathBuf,
+    figures: Vec<FigureEntry>,
+}
+
+fn err(e: impl std::error::Error + Send + Sync + 'static) -> StageError {
+    StageError::Other(Box::new(e))
+}
+
+fn shown(q: &Query) -> ShownSql {
+    ShownSql {
+        label: q.file.to_owned(),
+        sql: q.sql.to_owned(),
+    }
+}
+
+fn inline(sql: &str) -> ShownSql {
+    ShownSql {
+        label: "inline (pipeline/report)".into(),
+        sql: sql.to_owned(),
+    }
+}
+
+fn quote(s: &str) -> String {
+    format!("'{}'", s.replace('\'', "''"))
+}
+
+/// The y-axis label, with its unit, of each learning-curve metric.
+fn metric_label(metric: &str) -> (&'static str, &'static str) {
+    match metric {
+        "loss" => ("Loss", "loss (training objective)"),
+        "mse" => ("MSE", "MSE (normalised targets, squared)"),
+        "rmse" => ("RMSE", "RMSE (normalised targets)"),
+        "mean_iou" => ("Mean best IoU", "mean IoU (0–1)"),
+        "mean_angle_err_deg" => ("Mean angle error", "mean angle error (°)"),
+        "accuracy" => ("Accuracy", "accuracy (share, IoU>0.25 & Δθ<30°)"),
+        _ => ("Other", "value"),
+    }
+}
+
+const METRICS: [&str; 6] = [
+    "loss",
+    "mse",
+    "rmse",
+    "mean_iou",
+    "mean_angle_err_deg",
+    "accuracy",
+];
+
+fn subset_colour(subset: &str) -> usize {
+    match subset {
+        "train" => 0,
+        "val" => 1,
+        "test" => 2,
+        _ => 3,
+    }
+}
+
+impl Report {
+    fn has(&self, q: &Query) -> bool {
+        q.tables.iter().all(|t| self.tables.contains(*t))
+    }
+
+    async fn query(&self, sql: &str) -> Result<Frame, StageError> {
+        grasp_eval::sql::run_query(&self.ctx, sql)
+            .await
+            .map(Frame::new)
+            .map_err(err)
+    }
+
+    fn stem(&self, kind: &str) -> String {
+        format!("fig-{:02}-{kind}", self.figures.len() + 1)
+    }
+
+    /// Renders a chart (PNG and, with `svg`, SVG) and returns its block.
+    fn chart(
+        &mut self,
+        section: &'static str,
+        kind: &'static str,
+        fig: &impl Figure,
+        title: &str,
+        caption: String,
+        sql: Vec<ShownSql>,
+    ) -> Result<Block, StageError> {
+        let stem = self.stem(kind);
+        let w = plot::render(fig, &self.dir, &stem, self.params.svg).map_err(err)?;
+        let (width, height) = fig.size();
+        Ok(self.entry(
+            section,
+            kind,
+            title,
+            &w.png,
+            w.svg.as_deref(),
+            (width, height),
+            caption,
+            sql,
+        ))
+    }
+
+    fn grid(
+        &mut self,
+        section: &'static str,
+        kind: &'static str,
+        grid: &ImageGrid,
+        caption: String,
+        sql: Vec<ShownSql>,
+    ) -> Result<Block, StageError> {
+        let stem = self.stem(kind);
+        let png = self.dir.join(format!("{stem}.png"));
+        let size = grid.write_png(&png).map_err(err)?;
+        Ok(self.entry(
+            section,
+            kind,
+            &grid.title.clone(),
+            &png,
+            None,
+            size,
+            caption,
+            sql,
+        ))
+    }
+
+    fn entry(
+        &mut self,
+        section: &'static str,
+        kind: &'static str,
+        title: &str,
+        png: &Path,
+        svg: Option<&Path>,
+        (width, height): (u32, u32),
+        caption: String,
+        sql: Vec<ShownSql>,
+    ) -> Block {
+        let name = |p: &Path| p.file_name().expect("file").to_string_lossy().into_owned();
+        self.figures.push(FigureEntry {
+            section,
+            kind,
+            title: title.to_owned(),
+            png: name(png),
+            svg: svg.map(name),
+            sql: sql.iter().map(|s| s.label.clone()).collect(),
+        });
+        Block::Figure {
+            png: name(png),
+            svg: svg.map(name),
+            width,
+            height,
+            alt: title.to_owned(),
+            caption,
+            sql,
+            half: matches!(kind, "heatmap" | "violin"),
+        }
+    }
+
+    async fn build(
+        &mut self,
+        index: &Path,
+        stage: &str,
+        inputs: &[String],
+    ) -> Result<(), StageError> {
+        let mut sections = Vec::new();
+        if self.tables.contains("scenes") {
+            sections.push(self.data_section().await?);
+        }
+        if self.tables.contains("metrics") {
+            sections.push(self.training_section().await?);
+        }
+        if self.tables.contains("matches") {
+            sections.push(self.evaluation_section().await?);
+        } else if self.tables.contains("predictions") {
+            sections.push(Section {
+                id: "evaluation",
+                title: "Evaluation",
+                intro: String::new(),
+                blocks: vec![Block::Note(
+                    "The inputs have predictions but no matches table: add an evaluate stage (kind: evaluate) and make it an input of this report.".into(),
+                )],
+            });
+        }
+        if sections.is_empty() {
+            sections.push(Section {
+                id: "empty",
+                title: "Nothing to report",
+                intro: String::new(),
+                blocks: vec![Block::Note(format!(
+                    "None of the inputs has a scenes, metrics or matches table (found: {}).",
+                    self.tables.iter().cloned().collect::<Vec<_>>().join(", ")
+                ))],
+            });
+        }
+        let subtitle = format!(
+            "Stage {stage} · inputs: {} · tables: {}",
+            inputs.join(", "),
+            self.tables.iter().cloned().collect::<Vec<_>>().join(", ")
+        );
+        let footer = "Made by grasp's report stage. Every figure shows the SQL that made it; \
+                      run it yourself with `grasp sql --file sql/<name>.sql`.";
+        let page = html::page(&self.params.title, &subtitle, &sections, footer);
+        grasp_io::write_atomic(index, page.as_bytes())?;
+        let json = serde_json::to_string_pretty(&self.figures).expect("figures serialise");
+        grasp_io::write_atomic(&self.dir.join("figures.json"), json.as_bytes())?;
+        Ok(())
+    }
+
+    // ---------------------------------------------------------------- data
+
+    async fn data_section(&mut self) -> Result<Section, StageError> {
+        let mut blocks = Vec::new();
+        if self.has(&queries::DATASET_SOURCES) {
+            let f = self.query(queries::DATASET_SOURCES.sql).await?;
+            let sources = f.str("source");
+            let counts = |name: &str| -> Vec<f64> {
+                f.i64(name).iter().map(|v| v.unwrap_or(0) as f64).collect()
+            };
+            let bars = Bars {
+                title: "Dataset card: sources".into(),
+                panels: vec![
+                    BarPanel {
+                        title: "Scenes".into(),
+                        y_label: "scenes (views)".into(),
+                        categories: sources.clone(),
+                        values: counts("n_scenes"),
+                    },
+                    BarPanel {
+                        title: "Objects".into(),
+                        y_label: "distinct objects".into(),
+                        categories: sources.clone(),
+                        values: counts("n_objects"),
+                    },
+                    BarPanel {
+                        title: "Positive grasps".into(),
+                        y_label: "grasp rectangles (success)".into(),
+                        categories: sources,
+                        values: counts("n_positive"),
+                    },
+                ],
+            };
+            blocks.push(Block::Heading("Sources".into()));
+            blocks.push(self.chart(
+                "data",
+                "sources",
+                &bars,
+                "Dataset card: sources",
+                "Scenes, objects and positive grasp rectangles per source.".into(),
+                vec![shown(&queries::DATASET_SOURCES)],
+            )?);
+            blocks.push(Block::Table {
+                caption: "Per source".into(),
+                html: html::table(&f, self.params.table_rows),
+                sql: vec![shown(&queries::DATASET_SOURCES)],
+            });
+        }
+        if self.has(&queries::GRASP_PARAMS) {
+            let f = self.query(queries::GRASP_PARAMS.sql).await?;
+            if f.is_empty() {
+                blocks.push(Block::Note(
+                    "No positive grasp rectangles: no parameter histograms.".into(),
+                ));
+            } else {
+                let (param, source, lo, hi, n) = (
+                    f.str("parameter"),
+                    f.str("source"),
+                    f.f64("bin_lo"),
+                    f.f64("bin_hi"),
+                    f.i64("n"),
+                );
+                let mut panels = Vec::new();
+                for (p, title, x_label) in [
+                    (
+                        "width_px",
+                        "Gripper opening (width_px)",
+                        "opening width (px)",
+                    ),
+                    ("jaw_px", "Finger-pad size (jaw_px)", "jaw size (px)"),
+                    (
+                        "theta_deg",
+                        "Opening-axis angle θ",
+                        "θ (°, counter-clockwise)",
+                    ),
+                ] {
+                    let mut series: BTreeMap<String, Vec<(f64, f64, f64)>> = BTreeMap::new();
+                    for i in (0..f.len()).filter(|&i| param[i] == p) {
+                        series.entry(source[i].clone()).or_default().push((
+                            lo[i].unwrap_or_default(),
+                            hi[i].unwrap_or_default(),
+                            n[i].unwrap_or_default() as f64,
+                        ));
+                    }
+                    panels.push(HistPanel {
+                        title: title.into(),
+                        x_label: x_label.into(),
+                        series: series.into_iter().collect(),
+                    });
+                }
+                let fig = Histograms {
+                    title: "Dataset card: grasp parameters (positive rectangles)".into(),
+                    panels,
+                };
+                blocks.push(Block::Heading("Grasp parameters".into()));
+                blocks.push(self.chart(
+                    "data",
+                    "grasp-params",
+                    &fig,
+                    "Grasp-parameter histograms",
+                    "Histograms of the positive rectangles' opening width (10 px bins), jaw size (5 px) and angle (10°), per source.".into(),
+                    vec![shown(&queries::GRASP_PARAMS)],
+                )?);
+            }
+        }
+        if self.has(&queries::SPLIT_COUNTS) {
+            let f = self.query(queries::SPLIT_COUNTS.sql).await?;
+            blocks.push(Block::Heading("Splits".into()));
+            blocks.push(Block::Table {
+                caption: "Scenes and objects per split scheme, fold and subset".into(),
+                html: html::table(&f, self.params.table_rows),
+                sql: vec![shown(&queries::SPLIT_COUNTS)],
+            });
+        }
+        if self.params.samples > 0 {
+            blocks.push(Block::Heading("Samples".into()));
+            blocks.push(self.sample_grid().await?);
+        }
+        Ok(Section {
+            id: "data",
+            title: "Data",
+            intro: "What the pipeline's scenes and grasp labels hold (the dataset card).".into(),
+            blocks,
+        })
+    }
+
+    async fn ground_truth(
+        &self,
+        scenes: &[String],
+    ) -> Result<(String, HashMap<String, Vec<GraspRect>>), StageError> {
+        let mut gt: HashMap<String, Vec<GraspRect>> = HashMap::new();
+        if !self.tables.contains("grasps") || scenes.is_empty() {
+            return Ok((String::new(), gt));
+        }
+        let ids: BTreeSet<&String> = scenes.iter().collect();
+        let list = ids.iter().map(|s| quote(s)).collect::<Vec<_>>().join(", ");
+        let sql = format!(
+            "SELECT scene_id, x_px, y_px, width_px, jaw_px, theta_rad\nFROM grasps\nWHERE success AND scene_id IN ({list})\nORDER BY scene_id, grasp_index"
+        );
+        let f = self.query(&sql).await?;
+        let (id, x, y, w, j, t) = (
+            f.str("scene_id"),
+            f.f64("x_px"),
+            f.f64("y_px"),
+            f.f64("width_px"),
+            f.f64("jaw_px"),
+            f.f64("theta_rad"),
+        );
+        for i in 0..f.len() {
+            gt.entry(id[i].clone()).or_default().push(GraspRect {
+                x_px: x[i].unwrap_or_default(),
+                y_px: y[i].unwrap_or_default(),
+                width_px: w[i].unwrap_or_default(),
+                jaw_px: j[i].unwrap_or_default(),
+                theta_rad: t[i].unwrap_or_default(),
+            });
+        }
+        Ok((sql, gt))
+    }
+
+    async fn sample_grid(&mut self) -> Result<Block, StageError> {
+        let n = self.params.samples;
+        let sql = format!(
+            "-- Up to {n} scenes, taken in turn from each source (by scene_id, a hash: a fair sample).
+WITH ranked AS (
+  SELECT scene_id, source, object_id,
+         row_number() OVER (PARTITION BY source ORDER BY scene_id) AS k
+  FROM scenes
+)
+SELECT r.source, r.object_id, r.scene_id, s.width_px, s.height_px, s.rgb['bytes'] AS png
+FROM ranked r JOIN scenes s ON s.scene_id = r.scene_id
+WHERE r.k <= {n}
+ORDER BY r.k, r.source
+LIMIT {n}"
+        );
+        let f = self.query(&sql).await?;
+        let (ids, sources, objects, pngs) = (
+            f.str("scene_id"),
+            f.str("source"),
+            f.str("object_id"),
+            f.bytes("png"),
+        );
+        let (gt_sql, gt) = self.ground_truth(&ids).await?;
+        let mut tiles = Vec::new();
+        for i in 0..f.len() {
+            let Some(png) = &pngs[i] else { continue };
+            let image = plot::grid::decode_png(png, &ids[i]).map_err(err)?;
+            let rects = gt.get(&ids[i]).cloned().unwrap_or_default();
+            tiles.push(Tile {
+                label: vec![
+                    format!("{} · {}", sources[i], objects[i]),
+                    format!("{} positive grasps", rects.len()),
+                ],
+                image,
+                gt: rects,
+                preds: Vec::new(),
+                verdict: None,
+            });
+        }
+        let grid = ImageGrid {
+            title: "Dataset card: sample scenes with their positive grasp rectangles".into(),
+            tiles,
+            tile_px: self.params.tile_px,
+            columns: 4,
+        };
+        let mut sql = vec![inline(&sql)];
+        if !gt_sql.is_empty() {
+            sql.push(inline(&gt_sql));
+        }
+        self.grid(
+            "data",
+            "samples",
+            &grid,
+            "Sample scenes (RGB) with every positive ground-truth rectangle in green; labels: source · object.".into(),
+            sql,
+        )
+    }
+
+    // ---------------------------------------------------------------- training
+
+    async fn training_section(&mut self) -> Result<Section, StageError> {
+        let f = self.query(queries::LEARNING_CURVES.sql).await?;
+        let (run, phase, first, metric, epoch) = (
+            f.str("run_id"),
+            f.str("phase"),
+            f.i64("first_epoch"),
+            f.str("metric"),
+            f.i64("epoch"),
+        );
+        let values: Vec<(&str, Vec<Option<f64>>)> = ["train", "val", "test"]
+            .into_iter()
+            .map(|s| (s, f.f64(s)))
+            .collect();
+        let runs: BTreeSet<&String> = run.iter().collect();
+        let mut blocks = Vec::new();
+        for r in runs {
+            // Phases by first epoch.
+            let mut phases: Vec<(i64, String)> = (0..f.len())
+                .filter(|&i| &run[i] == r)
+                .map(|i| (first[i].unwrap_or_default(), phase[i].clone()))
+                .collect();
+            phases.sort();
+            phases.dedup();
+            let mut panels = Vec::new();
+            for m in METRICS {
+                let mut series = Vec::new();
+                for (pi, (_, ph)) in phases.iter().enumerate() {
+                    for (subset, vals) in &values {
+                        let points: Vec<(f64, f64)> = (0..f.len())
+                            .filter(|&i| &run[i] == r && metric[i] == m && &phase[i] == ph)
+                            .filter_map(|i| {
+                                vals[i].map(|v| (epoch[i].unwrap_or_default() as f64, v))
+                            })
+                            .collect();
+                        if !points.is_empty() {
+                            series.push(CurveSeries {
+                                label: if phases.len() > 1 {
+                                    format!("{subset} · {ph}")
+                                } else {
+                                    (*subset).to_owned()
+                                },
+                                colour: subset_colour(subset),
+                                marker: pi,
+                                points,
+                            });
+                        }
+                    }
+                }
+                if !series.is_empty() {
+                    let (title, y_label) = metric_label(m);
+                    panels.push(CurvePanel {
+                        title: title.into(),
+                        y_label: y_label.into(),
+                        series,
+                        phase_starts: phases
+                            .iter()
+                            .skip(1)
+                            .map(|(e, p)| (*e as f64, p.clone()))
+                            .collect(),
+                        rising: matches!(m, "mean_iou" | "accuracy"),
+                    });
+                }
+            }
+            if panels.is_empty() {
+                continue;
+            }
+            let fig = LearningCurves {
+                title: format!("Learning curves · {r}"),
+                subtitle: format!(
+                    "phases: {} · train vs validation per epoch",
+                    phases
+                        .iter()
+                        .map(|p| p.1.clone())
+                        .collect::<Vec<_>>()
+                        .join(" → ")
+                ),
+                panels,
+            };
+            let title = fig.title.clone();
+            blocks.push(self.chart(
+                "training",
+                "curves",
+                &fig,
+                &title,
+                "Per epoch: train (blue) vs validation (orange); marker shape = phase, grey lines = phase starts.".into(),
+                vec![shown(&queries::LEARNING_CURVES)],
+            )?);
+        }
+        if blocks.is_empty() {
+            blocks.push(Block::Note("The metrics table has no values.".into()));
+        }
+        Ok(Section {
+            id: "training",
+            title: "Training",
+            intro: "Learning curves from the metrics table.".into(),
+            blocks,
+        })
+    }
+
+    // ---------------------------------------------------------------- evaluation
+
+    async fn evaluation_section(&mut self) -> Result<Section, StageError> {
+        let mut blocks = Vec::new();
+        // Heatmaps.
+        let f = self.query(queries::HEATMAP.sql).await?;
+        let groups = Group::of_rows(&f);
+        let (ti, ta, acc, n_img) = (
+            f.f64("t_iou"),
+            f.i64("t_ang"),
+            f.f64("accuracy"),
+            f.i64("n_images"),
+        );
+        let mut by_group: BTreeMap<Group, Vec<usize>> = BTreeMap::new();
+        for (i, g) in groups.iter().enumerate() {
+            by_group.entry(g.clone()).or_default().push(i);
+        }
+        let index = |t: f64| T_IOU.iter().position(|v| (v - t).abs() < 1e-9);
+        let std_cell = (
+            index(STANDARD_CELL.0).expect("standard IoU in grid"),
+            T_ANG
+                .iter()
+                .position(|a| *a == STANDARD_CELL.1)
+                .expect("standard angle in grid"),
+        );
+        blocks.push(Block::Heading("Accuracy over the threshold grid".into()));
+        for (g, rows) in &by_group {
+            let mut grid = vec![vec![None; T_ANG.len()]; T_IOU.len()];
+            let mut n = 0;
+            for &i in rows {
+                if let (Some(a), Some(b)) = (
+                    ti[i].and_then(index),
+                    ta[i].and_then(|t| T_ANG.iter().position(|v| *v == t)),
+                ) {
+                    grid[a][b] = acc[i];
+                }
+                n = n_img[i].unwrap_or_default();
+            }
+            let standard = grid[std_cell.0][std_cell.1].unwrap_or_default();
+            let fig = Heatmap {
+                title: format!("Accuracy · {}", g.label()),
+                subtitle: format!(
+                    "{n} images · outlined: the standard cell IoU > 0.25, Δθ < 30° = {:.1}%",
+                    standard * 100.0
+                ),
+                t_iou: T_IOU.to_vec(),
+                t_ang: T_ANG.to_vec(),
+                accuracy: grid,
+                highlight: Some(std_cell),
+            };
+            let title = fig.title.clone();
+            blocks.push(self.chart(
+                "evaluation",
+                "heatmap",
+                &fig,
+                &title,
+                format!("Share of the {n} images whose top-1 prediction matches some ground truth with IoU > t_iou and angle difference < t_ang."),
+                vec![shown(&queries::HEATMAP)],
+            )?);
+        }
+        // Violins.
+        let stats = self.query(queries::VIOLIN.sql).await?;
+        let dens = self.query(queries::VIOLIN_DENSITY.sql).await?;
+        let mut density: HashMap<(Group, i64), Vec<(f64, f64)>> = HashMap::new();
+        {
+            let (g, t, a, d) = (
+                Group::of_rows(&dens),
+                dens.f64("t_iou"),
+                dens.f64("angle_deg"),
+                dens.f64("density"),
+            );
+            for i in 0..dens.len() {
+                let key = (
+                    g[i].clone(),
+                    (t[i].unwrap_or_default() * 100.0).round() as i64,
+                );
+                density
+                    .entry(key)
+                    .or_default()
+                    .push((a[i].unwrap_or_default(), d[i].unwrap_or_default()));
+            }
+        }
+        let bw: HashMap<(Group, i64), f64> = {
+            let (g, t, h) = (
+                Group::of_rows(&dens),
+                dens.f64("t_iou"),
+                dens.f64("bandwidth_deg"),
+            );
+            (0..dens.len())
+                .map(|i| {
+                    (
+                        (
+                            g[i].clone(),
+                            (t[i].unwrap_or_default() * 100.0).round() as i64,
+                        ),
+                        h[i].unwrap_or(1.0),
+                    )
+                })
+                .collect()
+        };
+        let sg = Group::of_rows(&stats);
+        let mut columns: BTreeMap<Group, Vec<ViolinColumn>> = BTreeMap::new();
+        let (t, nm, share, q1, med, q3, wl, wh, mn, mx, n_images) = (
+            stats.f64("t_iou"),
+            stats.i64("n_meeting"),
+            stats.f64("share"),
+            stats.f64("q1"),
+            stats.f64("median"),
+            stats.f64("q3"),
+            stats.f64("whisker_low"),
+            stats.f64("whisker_high"),
+            stats.f64("min_err"),
+            stats.f64("max_err"),
+            stats.i64("n_images"),
+        );
+        let mut images: BTreeMap<Group, i64> = BTreeMap::new();
+        for i in 0..stats.len() {
+            let key = (
+                sg[i].clone(),
+                (t[i].unwrap_or_default() * 100.0).round() as i64,
+            );
+            images.insert(sg[i].clone(), n_images[i].unwrap_or_default());
+            columns
+                .entry(sg[i].clone())
+                .or_default()
+                .push(ViolinColumn {
+                    t_iou: t[i].unwrap_or_default(),
+                    n_meeting: nm[i].unwrap_or_default(),
+                    share: share[i].unwrap_or_default(),
+                    q1: q1[i],
+                    median: med[i],
+                    q3: q3[i],
+                    whisker_low: wl[i],
+                    whisker_high: wh[i],
+                    min_err: mn[i],
+                    max_err: mx[i],
+                    bandwidth_deg: bw.get(&key).copied(),
+                    density: density.remove(&key).unwrap_or_default(),
+                });
+        }
+        blocks.push(Block::Heading("Orientation error per IoU threshold".into()));
+        for (g, cols) in columns {
+            let fig = Violin {
+                title: format!("Orientation error · {}", g.label()),
+                subtitle: format!(
+                    "{} images · per threshold, the images whose prediction has IoU > threshold with some ground truth: the smallest angle difference among those",
+                    images.get(&g).copied().unwrap_or_default()
+                ),
+                columns: cols,
+            };
+            let title = fig.title.clone();
+            blocks.push(self.chart(
+                "evaluation",
+                "violin",
+                &fig,
+                &title,
+                "Violins: kernel density of the orientation error; black bar Q1–Q3, white dot median, thin line the whiskers. Bars: share of images meeting each IoU threshold.".into(),
+                vec![shown(&queries::VIOLIN), shown(&queries::VIOLIN_DENSITY)],
+            )?);
+        }
+        // Breakdowns.
+        if self.has(&queries::BREAKDOWNS) {
+            let f = self.query(queries::BREAKDOWNS.sql).await?;
+            blocks.push(Block::Heading("Breakdowns".into()));
+            blocks.push(Block::Table {
+                caption:
+                    "Accuracy (IoU > 0.25, Δθ < 30°) by source, object and simulated environment"
+                        .into(),
+                html: html::table(&f, self.params.table_rows),
+                sql: vec![shown(&queries::BREAKDOWNS)],
+            });
+        }
+        if self.has(&queries::BREAKDOWN_SPLITS) {
+            let f = self.query(queries::BREAKDOWN_SPLITS.sql).await?;
+            blocks.push(Block::Table {
+                caption: "Accuracy by split scheme and fold".into(),
+                html: html::table(&f, self.params.table_rows),
+                sql: vec![shown(&queries::BREAKDOWN_SPLITS)],
+            });
+        }
+        // Overlays.
+        if ["predictions", "scenes"]
+            .iter()
+            .all(|t| self.tables.contains(*t))
+            && self.params.overlays > 0
+        {
+            blocks.push(Block::Heading("Predictions over the images".into()));
+            blocks.extend(self.overlays().await?);
+        }
+        Ok(Section {
+            id: "evaluation",
+            title: "Evaluation",
+            intro: "Rectangle-metric evaluation from the matches table (evaluate stage): each top-1 prediction against every ground-truth rectangle of its scene. Simulated grasp success (closed loop) is not part of this report yet.".into(),
+            blocks,
+        })
+    }
+
+    async fn overlays(&mut self) -> Result<Vec<Block>, StageError> {
+        let n = self.params.overlays;
+        let sql = format!(
+            "-- Per run and subset, up to {n} predictions of the run's latest epoch, with their best match.
+WITH latest AS (
+  SELECT run_id, max(epoch) AS epoch FROM predictions GROUP BY run_id
+),
+best AS (
+  SELECT run_id, phase, epoch, checkpoint, subset, scene_id,
+         max(iou) AS best_iou,
+         first_value(angle_diff_deg ORDER BY iou DESC NULLS LAST) AS angle_err_deg,
+         coalesce(bool_or(iou > 0.25 AND angle_diff_deg < 30), false) AS correct
+  FROM matches
+  GROUP BY run_id, phase, epoch, checkpoint, subset, scene_id
+),
+picked AS (
+  SELECT p.run_id, p.phase, p.epoch, p.checkpoint, p.subset, p.scene_id,
+         p.x_px, p.y_px, p.width_px, p.jaw_px, p.theta_rad,
+         row_number() OVER (PARTITION BY p.run_id, p.subset ORDER BY p.scene_id, p.checkpoint) AS k
+  FROM predictions p JOIN latest l ON l.run_id = p.run_id AND l.epoch = p.epoch
+)
+SELECT pk.run_id, pk.phase, pk.epoch, pk.checkpoint, pk.subset, pk.scene_id,
+       s.source, s.object_id, s.rgb['bytes'] AS png,
+       pk.x_px, pk.y_px, pk.width_px, pk.jaw_px, pk.theta_rad,
+       b.best_iou, b.angle_err_deg, b.correct
+FROM picked pk
+JOIN scenes s ON s.scene_id = pk.scene_id
+LEFT JOIN best b
+  ON b.run_id = pk.run_id AND b.phase = pk.phase AND b.epoch = pk.epoch
+ AND b.checkpoint = pk.checkpoint AND b.subset = pk.subset AND b.scene_id = pk.scene_id
+WHERE pk.k <= {n}
+ORDER BY pk.run_id, pk.subset, pk.k"
+        );
+        let f = self.query(&sql).await?;
+        let groups = Group::of_rows(&f);
+        let ids = f.str("scene_id");
+        let (gt_sql, gt) = self.ground_truth(&ids).await?;
+        let (src, obj, png) = (f.str("source"), f.str("object_id"), f.bytes("png"));
+        let (x, y, w, j, t) = (
+            f.f64("x_px"),
+            f.f64("y_px"),
+            f.f64("width_px"),
+            f.f64("jaw_px"),
+            f.f64("theta_rad"),
+        );
+        let (iou, ang, ok) = (f.f64("best_iou"), f.f64("angle_err_deg"), f.bool("correct"));
+        let mut by: BTreeMap<(String, String), Vec<usize>> = BTreeMap::new();
+        for (i, g) in groups.iter().enumerate() {
+            by.entry((g.run_id.clone(), g.subset.clone()))
+                .or_default()
+                .push(i);
+        }
+        let mut blocks = Vec::new();
+        for ((run, subset), rows) in by {
+            let mut tiles = Vec::new();
+            for &i in &rows {
+                let Some(bytes) = &png[i] else { continue };
+                let image = plot::grid::decode_png(bytes, &ids[i]).map_err(err)?;
+                let verdict = ok[i];
+                let score = match (iou[i], ang[i]) {
+                    (Some(v), Some(a)) => format!(
+                        "IoU {v:.2} · Δθ {a:.0}° · {}",
+                        if verdict == Some(true) {
+                            "correct"
+                        } else {
+                            "wrong"
+                        }
+                    ),
+                    _ => "no ground truth".to_owned(),
+                };
+                tiles.push(Tile {
+                    label: vec![format!("{} · {}", src[i], obj[i]), score],
+                    image,
+                    gt: gt.get(&ids[i]).cloned().unwrap_or_default(),
+                    preds: vec![GraspRect {
+                        x_px: x[i].unwrap_or_default(),
+                        y_px: y[i].unwrap_or_default(),
+                        width_px: w[i].unwrap_or_default(),
+                        jaw_px: j[i].unwrap_or_default(),
+                        theta_rad: t[i].unwrap_or_default(),
+                    }],
+                    verdict: gt.contains_key(&ids[i]).then_some(verdict.unwrap_or(false)),
+                });
+            }
+            if tiles.is_empty() {
+                continue;
+            }
+            let g = &groups[rows[0]];
+            let grid = ImageGrid {
+                title: format!(
+                    "Predictions · {run} · {subset} · epoch {} ({})",
+                    g.epoch, g.checkpoint
+                ),
+                tiles,
+                tile_px: self.params.tile_px,
+                columns: 4,
+            };
+            let mut shown_sql = vec![inline(&sql)];
+            if !gt_sql.is_empty() {
+                shown_sql.push(inline(&gt_sql));
+            }
+            blocks.push(self.grid(
+                "evaluation",
+                "overlay",
+                &grid,
+                format!("{subset} images: ground truth green, the top-1 prediction red with its finger pads blue; frame green when correct (IoU > 0.25, Δθ < 30°)."),
+                shown_sql,
+            )?);
+        }
+        Ok(blocks)
+    }
+}

@@ -1,0 +1,23 @@
+-- Dataset card: histograms of the positive grasp rectangles' parameters, per source.
+--
+-- Inputs: `grasps` (success = true) and `scenes` (for the source). Output: one row per
+-- parameter, source and bin with bin_lo ≤ value < bin_hi and the count n. Parameters and bin
+-- widths: width_px (gripper opening, 10 px), jaw_px (finger-pad size, 5 px), theta_deg
+-- (opening-axis angle, degrees in [−90, 90), 10°).
+WITH g AS (
+  SELECT s.source, gr.width_px, gr.jaw_px, degrees(gr.theta_rad) AS theta_deg
+  FROM grasps gr JOIN scenes s ON s.scene_id = gr.scene_id
+  WHERE gr.success
+),
+long AS (
+  SELECT source, 'width_px' AS parameter, 10.0 AS bin_width, width_px AS value FROM g
+  UNION ALL SELECT source, 'jaw_px', 5.0, jaw_px FROM g
+  UNION ALL SELECT source, 'theta_deg', 10.0, theta_deg FROM g
+)
+SELECT parameter, source,
+       floor(value / bin_width) * bin_width AS bin_lo,
+       floor(value / bin_width) * bin_width + bin_width AS bin_hi,
+       count(*) AS n
+FROM long
+GROUP BY parameter, source, bin_width, floor(value / bin_width)
+ORDER BY parameter, source, bin_lo
