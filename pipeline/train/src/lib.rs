@@ -37,7 +37,8 @@ use std::path::PathBuf;
 
 pub use model::{AngleEncoding, Arch, BlockKind, CustomArch, InputKind, Mode, ModelConfig, ResNet};
 pub use predict::{Predictor, predict};
-pub use stage::{Train, TrainParams};
+pub use stage::{EpochObserver, Train, TrainInputs, TrainParams, TrainRun, run_train};
+pub use trainer::{EpochControl, TrainSummary};
 pub use weights::{LoadReport, LoadScope, load_checkpoint, load_file, save_checkpoint};
 
 /// Errors of training and inference.

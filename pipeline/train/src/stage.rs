@@ -37,7 +37,7 @@ use std::path::{Path, PathBuf};
 use grasp_augment::AugmentConfig;
 use grasp_engine::{StageContext, StageError, StageKind};
 use grasp_geom::GraspRect;
-use grasp_io::TableWriter;
+use grasp_io::{TableWriter, WriteOptions};
 use grasp_schema::{GraspRecord, MetricRecord, PredictionRecord, SceneRecord, SplitRecord, Table};
 use indicatif::ProgressBar;
 use serde::{Deserialize, Serialize};
@@ -49,7 +49,7 @@ use crate::model::{AngleEncoding, Arch, InputKind, ModelConfig, ResNet};
 use crate::optim::{OptimizerConfig, PlateauConfig};
 use crate::target::LossConfig;
 use crate::tboard::EventWriter;
-use crate::trainer::{self, Observer, TrainConfig};
+use crate::trainer::{self, EpochControl, Observer, TrainConfig, TrainSummary};
 use crate::weights::{self, LoadScope};
 
 /// What is trained.
@@ -107,8 +107,9 @@ pub struct TrainParams {
     /// initialisation (the log says so).
     #[serde(default)]
     pub weights: Option<PathBuf>,
-    /// Start from another `train` stage's best checkpoint (it must be one of the inputs and
-    /// have the same arch, input, head and angle encoding). Default none.
+    /// Start from another `train` stage's best checkpoint, or a `search` stage's (its best
+    /// trial's); it must be one of the inputs and have the same arch, input, head and angle
+    /// encoding. Default none.
     #[serde(default)]
     pub init_from: Option<String>,
     /// `none` or `backbone` (train the head only). Default `none`.
@@ -269,6 +270,10 @@ impl TrainParams {
     }
 }
 
+/// Kinds whose output `init_from` accepts: `train`, and `search` (grasp-search), whose output
+/// is its best trial's `train` output (`checkpoints/best/` included).
+pub const INIT_FROM_KINDS: [&str; 2] = ["train", "search"];
+
 /// The `train` stage kind.
 #[derive(Debug, Default)]
 pub struct Train;
@@ -294,7 +299,7 @@ impl StageKind for Train {
                         "init_from: `{from}` must be one of this stage's inputs"
                     ));
                 }
-                Some(kind) if kind != Self::KIND => {
+                Some(kind) if !INIT_FROM_KINDS.contains(&kind.as_str()) => {
                     return Err(format!(
                         "init_from: `{from}` is a `{kind}` stage, not a `train` stage"
                     ));
@@ -311,6 +316,57 @@ impl StageKind for Train {
 
     fn run(&self, params: &TrainParams, ctx: &StageContext) -> Result<(), StageError> {
         run_stage(params, ctx).map_err(|e| StageError::Other(Box::new(e)))
+    }
+}
+
+/// Called by a [`run_train`] run at the end of every epoch with that epoch's `metrics` rows
+/// (`train`, then `val` when there is a validation set); its answer can end the run. The
+/// `search` stage reports a trial's intermediate values and prunes through it.
+pub trait EpochObserver {
+    fn after_epoch(&mut self, epoch: usize, rows: &[MetricRecord]) -> EpochControl;
+}
+
+/// A stage's `scenes`, `grasps` and `splits` inputs, read once (a search's trials share them).
+#[derive(Debug, Clone)]
+pub struct TrainInputs {
+    pub items: Vec<data::SceneItem>,
+    pub splits: Vec<SplitRecord>,
+}
+
+impl TrainInputs {
+    /// Reads every input's `scenes`, `grasps` and `splits`.
+    pub fn read(ctx: &StageContext) -> Result<TrainInputs, TrainError> {
+        let scenes: Vec<SceneRecord> = read_all(ctx, Table::Scenes)?;
+        let grasps: Vec<GraspRecord> = read_all(ctx, Table::Grasps)?;
+        let splits: Vec<SplitRecord> = read_all(ctx, Table::Splits)?;
+        Ok(TrainInputs {
+            items: data::join(scenes, grasps),
+            splits,
+        })
+    }
+}
+
+/// Where a [`run_train`] run writes and who watches it.
+pub struct TrainRun<'a> {
+    /// Output folder of `checkpoints/`, `metrics/`, `predictions/` and `tensorboard/`.
+    pub out_dir: PathBuf,
+    /// The `run_id` column of metrics and predictions.
+    pub run_id: String,
+    /// The `phase` column when the params give none.
+    pub phase: String,
+    /// Prefix of the run's log lines (e.g. `trial 7: `).
+    pub log_prefix: String,
+    /// Called after every epoch; `None`: the plain `train` behaviour.
+    pub observer: Option<&'a mut dyn EpochObserver>,
+}
+
+impl std::fmt::Debug for TrainRun<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("TrainRun")
+            .field("out_dir", &self.out_dir)
+            .field("run_id", &self.run_id)
+            .field("phase", &self.phase)
+            .finish_non_exhaustive()
     }
 }
 
@@ -362,8 +418,10 @@ fn select(
     Ok((train, val))
 }
 
-struct StageObserver<'a> {
+struct StageObserver<'a, 'o> {
     ctx: &'a StageContext,
+    log_prefix: String,
+    epoch_observer: Option<&'o mut dyn EpochObserver>,
     run_id: String,
     phase: String,
     metrics: Vec<MetricRecord>,
@@ -374,7 +432,13 @@ struct StageObserver<'a> {
     batch_images: usize,
 }
 
-impl Observer for StageObserver<'_> {
+impl StageObserver<'_, '_> {
+    fn info(&self, message: impl std::fmt::Display) {
+        self.ctx.info(format!("{}{message}", self.log_prefix));
+    }
+}
+
+impl Observer for StageObserver<'_, '_> {
     fn on_step(&mut self, epoch: usize, step: usize, total: usize, loss: f64, acc: f64, lr: f64) {
         self.bar.set_length(total as u64);
         self.bar.set_position(step as u64);
@@ -409,7 +473,7 @@ impl Observer for StageObserver<'_> {
             seconds: Some(seconds),
             images_per_s: (seconds > 0.0).then(|| images as f64 / seconds),
         };
-        self.ctx.info(format!(
+        self.info(format!(
             "epoch {epoch} {subset}: loss {:.5} acc {:.3} IoU {:.3} angle {:.1}° lr {lr:.2e} {seconds:.1} s",
             row.loss.unwrap_or(f64::NAN),
             row.accuracy.unwrap_or(f64::NAN),
@@ -463,23 +527,84 @@ impl Observer for StageObserver<'_> {
     }
 
     fn on_best(&mut self, epoch: usize, model: &ResNet) -> Result<(), TrainError> {
-        self.ctx
-            .info(format!("epoch {epoch}: new best, saving checkpoints/best"));
+        self.info(format!("epoch {epoch}: new best, saving checkpoints/best"));
         weights::save_checkpoint(model, &self.ckpt_dir.join("best"))
     }
 
     fn on_log(&mut self, message: &str) {
-        self.ctx.info(message);
+        self.info(message);
+    }
+
+    fn on_epoch_end(&mut self, epoch: usize) -> EpochControl {
+        let Some(o) = self.epoch_observer.as_mut() else {
+            return EpochControl::Continue;
+        };
+        let rows: Vec<MetricRecord> = self
+            .metrics
+            .iter()
+            .filter(|m| m.epoch as usize == epoch)
+            .cloned()
+            .collect();
+        o.after_epoch(epoch, &rows)
     }
 }
 
 fn run_stage(params: &TrainParams, ctx: &StageContext) -> Result<(), TrainError> {
-    let scenes: Vec<SceneRecord> = read_all(ctx, Table::Scenes)?;
-    let grasps: Vec<GraspRecord> = read_all(ctx, Table::Grasps)?;
-    let splits: Vec<SplitRecord> = read_all(ctx, Table::Splits)?;
-    let items = data::join(scenes, grasps);
-    let (train_items, val_items) = select(items, &splits, params.split.as_ref())?;
-    ctx.info(format!(
+    let inputs = TrainInputs::read(ctx)?;
+    let run = TrainRun {
+        out_dir: ctx.out_dir.clone(),
+        run_id: format!(
+            "{}-{}",
+            ctx.stage,
+            &ctx.fingerprint[..ctx.fingerprint.len().min(12)]
+        ),
+        phase: ctx.stage.clone(),
+        log_prefix: String::new(),
+        observer: None,
+    };
+    run_train(params, ctx, inputs, run).map(|_| ())
+}
+
+/// A `train` run into `run.out_dir` with the stage's inputs already read: what the `train`
+/// stage does (into its own output folder), and what a `search` stage does per trial. `ctx`
+/// gives the log, the progress bars, and the `init_from` input.
+pub fn run_train(
+    params: &TrainParams,
+    ctx: &StageContext,
+    inputs: TrainInputs,
+    run: TrainRun<'_>,
+) -> Result<TrainSummary, TrainError> {
+    let TrainRun {
+        out_dir,
+        run_id,
+        phase,
+        log_prefix,
+        observer,
+    } = run;
+    let own_output = out_dir == ctx.out_dir;
+    let out_path = |rel: &str| -> Result<PathBuf, TrainError> {
+        if own_output {
+            return Ok(ctx.out_path(rel)?);
+        }
+        let p = out_dir.join(rel);
+        if let Some(parent) = p.parent() {
+            std::fs::create_dir_all(parent).map_err(TrainError::io("creating folder", parent))?;
+        }
+        Ok(p)
+    };
+    let writer = |table: Table| -> Result<TableWriter, TrainError> {
+        if own_output {
+            return Ok(ctx.writer(table)?);
+        }
+        Ok(TableWriter::create(
+            out_dir.join(table.name()),
+            table,
+            WriteOptions::default(),
+        )?)
+    };
+    let info = |m: String| ctx.info(format!("{log_prefix}{m}"));
+    let (train_items, val_items) = select(inputs.items, &inputs.splits, params.split.as_ref())?;
+    info(format!(
         "{} training scenes, {} validation scenes",
         train_items.len(),
         val_items.len()
@@ -492,7 +617,7 @@ fn run_stage(params: &TrainParams, ctx: &StageContext) -> Result<(), TrainError>
     if let Some(w) = &params.weights {
         let path = ctx.resolve(w);
         let r = weights::load_file(&model, &path, LoadScope::Backbone)?;
-        ctx.info(format!(
+        info(format!(
             "loaded {} backbone tensors from {}{}{}; head initialised randomly",
             r.loaded,
             path.display(),
@@ -523,22 +648,22 @@ fn run_stage(params: &TrainParams, ctx: &StageContext) -> Result<(), TrainError>
             )));
         }
         weights::load_file(&model, &dir.join(weights::WEIGHTS_FILE), LoadScope::Full)?;
-        ctx.info(format!(
+        info(format!(
             "initialised from `{from}`'s best checkpoint ({})",
             dir.display()
         ));
     } else {
-        ctx.info(format!(
+        info(format!(
             "no weights given: random initialisation (torchvision's scheme, seed {})",
             params.seed
         ));
     }
 
     let tb = if params.tensorboard {
-        let dir = ctx.out_path("tensorboard/.keep")?;
+        let dir = out_path("tensorboard/.keep")?;
         let dir = dir.parent().map(Path::to_path_buf).unwrap_or_default();
         let w = EventWriter::create(&dir).map_err(TrainError::io("creating", &dir))?;
-        ctx.info(format!(
+        info(format!(
             "TensorBoard: tensorboard --logdir {}",
             dir.display()
         ));
@@ -546,19 +671,17 @@ fn run_stage(params: &TrainParams, ctx: &StageContext) -> Result<(), TrainError>
     } else {
         None
     };
-    let ckpt_dir = ctx.out_path("checkpoints/.keep")?;
+    let ckpt_dir = out_path("checkpoints/.keep")?;
     let ckpt_dir = ckpt_dir.parent().map(Path::to_path_buf).unwrap_or_default();
     let mut obs = StageObserver {
         ctx,
-        run_id: format!(
-            "{}-{}",
-            ctx.stage,
-            &ctx.fingerprint[..ctx.fingerprint.len().min(12)]
-        ),
-        phase: params.phase.clone().unwrap_or_else(|| ctx.stage.clone()),
+        log_prefix: log_prefix.clone(),
+        epoch_observer: observer,
+        run_id,
+        phase: params.phase.clone().unwrap_or(phase),
         metrics: Vec::new(),
         predictions: if params.predictions {
-            Some(ctx.writer(Table::Predictions)?)
+            Some(writer(Table::Predictions)?)
         } else {
             None
         },
@@ -579,20 +702,21 @@ fn run_stage(params: &TrainParams, ctx: &StageContext) -> Result<(), TrainError>
     ctx.info(format!(
         "done: {} epochs{}, best epoch {} (accuracy {:.3}), final lr {:.2e}",
         summary.epochs_run,
-        if summary.stopped_early {
-            " (early stop)"
-        } else {
-            ""
+        match (summary.stopped_by, summary.stopped_early) {
+            (EpochControl::Prune, _) => " (pruned)",
+            (EpochControl::Stop, _) => " (stopped)",
+            (_, true) => " (early stop)",
+            _ => "",
         },
         summary.best_epoch,
         summary.best_accuracy,
         summary.final_lr
     ));
-    let mut mw = ctx.writer(Table::Metrics)?;
+    let mut mw = writer(Table::Metrics)?;
     mw.write_records(&obs.metrics)?;
     mw.finish()?;
     if let Some(w) = obs.predictions.take() {
         w.finish()?;
     }
-    Ok(())
+    Ok(summary)
 }

@@ -37,6 +37,20 @@ pub struct TrainConfig {
     pub predictions: bool,
 }
 
+/// What an [`Observer`] tells the loop at the end of an epoch.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum EpochControl {
+    /// Go on (the default: the loop behaves as without the hook).
+    #[default]
+    Continue,
+    /// End the run now, as early stopping does: the best weights are restored and the last
+    /// and best predictions are written.
+    Stop,
+    /// End the run now because it is not promising (a pruner's decision): like `Stop`, but
+    /// no last/best predictions are computed.
+    Prune,
+}
+
 /// Which checkpoint a set of predictions comes from.
 pub const CHECKPOINTS: [&str; 4] = ["first", "middle", "last", "best"];
 
@@ -71,6 +85,12 @@ pub trait Observer {
         Ok(())
     }
     fn on_log(&mut self, _message: &str) {}
+    /// The end of an epoch, after its `train` (and `val`) rows and the best-checkpoint
+    /// update: the hook a search uses to report intermediate values and to stop or prune the
+    /// run. Default: [`EpochControl::Continue`].
+    fn on_epoch_end(&mut self, _epoch: usize) -> EpochControl {
+        EpochControl::Continue
+    }
 }
 
 /// Epoch, checkpoint, subset and the predictions (scene id, rectangle).
@@ -121,6 +141,9 @@ pub struct TrainSummary {
     pub best_accuracy: f64,
     pub stopped_early: bool,
     pub final_lr: f64,
+    /// What [`Observer::on_epoch_end`] last answered: `Stop` or `Prune` when it ended the
+    /// run, `Continue` otherwise.
+    pub stopped_by: EpochControl,
 }
 
 /// Evaluation of `items` in evaluation mode (centre crop): tallies and top-1 predictions in
@@ -253,6 +276,7 @@ pub fn train_with_last(
         best_accuracy: 0.0,
         stopped_early: false,
         final_lr: opt.learning_rate(),
+        stopped_by: EpochControl::Continue,
     };
     obs.on_log(&format!(
         "training {} scenes (val {}), {} epochs × {steps_per_epoch} steps, batch {}, {}",
@@ -350,7 +374,17 @@ pub fn train_with_last(
             obs.on_best(epoch, model)?;
         }
         summary.epochs_run = epoch + 1;
-        let last = stop || epoch + 1 == cfg.epochs;
+        let control = obs.on_epoch_end(epoch);
+        if control == EpochControl::Prune {
+            summary.stopped_by = control;
+            obs.on_log(&format!("pruned after epoch {epoch}"));
+            break;
+        }
+        if control == EpochControl::Stop {
+            summary.stopped_by = control;
+            obs.on_log(&format!("stopped by the observer after epoch {epoch}"));
+        }
+        let last = stop || control == EpochControl::Stop || epoch + 1 == cfg.epochs;
         if last {
             summary.stopped_early = stop && epoch + 1 < cfg.epochs;
             if summary.stopped_early {
@@ -383,7 +417,7 @@ pub fn train_with_last(
         }
         summary.best_epoch = epoch;
         summary.best_accuracy = acc;
-        if cfg.predictions {
+        if cfg.predictions && summary.stopped_by != EpochControl::Prune {
             for (subset, items) in [("train", train_items), ("val", val_items)] {
                 if !items.is_empty() {
                     let (_, preds) =
