@@ -10,6 +10,8 @@ pub fn registry() -> Registry {
         .register(grasp_augment::Augment)
         .register(grasp_sim::stage::ObjectsStage)
         .register(grasp_sim::stage::SimulateStage)
+        .register(grasp_trials::LabelStage)
+        .register(grasp_trials::ExecuteStage)
         .register(grasp_train::Train)
         .register(grasp_eval::EvaluateStage)
         .register(grasp_report::ReportStage);

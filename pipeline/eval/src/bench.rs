@@ -361,7 +361,10 @@ pub fn bench_query_with_setup(
             partitions,
             median_s: sorted[sorted.len() / 2],
             runs_s,
-            counts: if last.first().is_some_and(|b| b.column_by_name("n_correct").is_some()) {
+            counts: if last
+                .first()
+                .is_some_and(|b| b.column_by_name("n_correct").is_some())
+            {
                 heatmap_counts(&last)
             } else {
                 Vec::new()

@@ -38,9 +38,15 @@ query!(BREAKDOWN_SPLITS, "breakdown_splits", ["matches", "splits"]);
 query!(DATASET_SOURCES, "dataset_sources", ["scenes", "grasps"]);
 query!(GRASP_PARAMS, "grasp_params", ["scenes", "grasps"]);
 query!(SPLIT_COUNTS, "split_counts", ["splits", "scenes"]);
+query!(CLOSED_LOOP, "closed_loop", ["executions", "matches"]);
+query!(
+    CLOSED_LOOP_SUMMARY,
+    "closed_loop_summary",
+    ["executions", "matches"]
+);
 
 /// Every query file, in report order.
-pub const ALL: [Query; 9] = [
+pub const ALL: [Query; 11] = [
     DATASET_SOURCES,
     GRASP_PARAMS,
     SPLIT_COUNTS,
@@ -50,6 +56,8 @@ pub const ALL: [Query; 9] = [
     VIOLIN_DENSITY,
     BREAKDOWNS,
     BREAKDOWN_SPLITS,
+    CLOSED_LOOP_SUMMARY,
+    CLOSED_LOOP,
 ];
 
 /// The IoU thresholds of the heatmap and violin queries: 0.05, 0.10, …, 0.50.

@@ -16,12 +16,14 @@ use grasp_schema::Table;
 
 use crate::matches::{MATCHES, matches_schema};
 
-/// The table names a stage may find in its inputs: the schema's tables and `matches`.
+/// The table names a stage may find in its inputs: the schema's tables, `matches`, and the
+/// stage tables of the crates below or beside this one that the figures read (`objects`,
+/// `executions` of grasp-trials' execute stage, `trials` of grasp-search's search stage).
 pub fn known_tables() -> Vec<&'static str> {
     Table::ALL
         .iter()
         .map(|t| t.name())
-        .chain([MATCHES])
+        .chain([MATCHES, "objects", "executions", "trials"])
         .collect()
 }
 

@@ -327,6 +327,9 @@ impl Report {
                 )],
             });
         }
+        if self.tables.contains("executions") {
+            sections.push(self.closed_loop_section().await?);
+        }
         if sections.is_empty() {
             sections.push(Section {
                 id: "empty",
@@ -667,6 +670,74 @@ LIMIT {n}"
             id: "training",
             title: "Training",
             intro: "Learning curves from the metrics table.".into(),
+            blocks,
+        })
+    }
+
+    // ---------------------------------------------------------------- closed loop
+
+    /// Simulated grasp success: the executed predictions' physical outcome beside their
+    /// rectangle accuracy (`sql/closed_loop_summary.sql`), and the per-scene table.
+    async fn closed_loop_section(&mut self) -> Result<Section, StageError> {
+        let mut blocks = Vec::new();
+        if !self.has(&queries::CLOSED_LOOP_SUMMARY) {
+            blocks.push(Block::Note(
+                "The inputs have executions but no matches table: add the evaluate stage of the same predictions to this report's inputs to relate physical success to the rectangle metric.".into(),
+            ));
+        } else {
+            let f = self.query(queries::CLOSED_LOOP_SUMMARY.sql).await?;
+            // Short bar labels (the table below has the whole group).
+            let labels: Vec<String> = Group::of_rows(&f)
+                .iter()
+                .map(|g| format!("{} {} · {}", g.phase, g.checkpoint, g.subset))
+                .collect();
+            let pct = |name: &str| -> Vec<f64> {
+                f.f64(name)
+                    .iter()
+                    .map(|v| (v.unwrap_or(0.0) * 1000.0).round() / 10.0)
+                    .collect()
+            };
+            let bars = Bars {
+                title: "Simulated grasp success (closed loop) vs the rectangle metric".into(),
+                panels: vec![
+                    BarPanel {
+                        title: "Rectangle metric (IoU > 0.25, angle < 30°)".into(),
+                        y_label: "images correct (%)".into(),
+                        categories: labels.clone(),
+                        values: pct("rect_accuracy"),
+                    },
+                    BarPanel {
+                        title: "Physical success in the simulator".into(),
+                        y_label: "executed grasps that lifted the object (%)".into(),
+                        categories: labels,
+                        values: pct("success_rate"),
+                    },
+                ],
+            };
+            blocks.push(self.chart(
+                "closed-loop",
+                "closed-loop",
+                &bars,
+                "Simulated grasp success",
+                "Each model's top-1 predictions executed by the simulated gripper on their scenes (the execute stage), beside the share of the same predictions that the rectangle metric calls correct.".into(),
+                vec![shown(&queries::CLOSED_LOOP_SUMMARY)],
+            )?);
+            blocks.push(Block::Table {
+                caption: "Per group: executed, lifted, rectangle-correct, and where the two verdicts disagree (n_rect_only: a correct rectangle that failed to lift; n_lift_only: lifted although the rectangle is wrong)".into(),
+                html: html::table(&f, self.params.table_rows),
+                sql: vec![shown(&queries::CLOSED_LOOP_SUMMARY)],
+            });
+            let per_scene = self.query(queries::CLOSED_LOOP.sql).await?;
+            blocks.push(Block::Table {
+                caption: "Per scene".into(),
+                html: html::table(&per_scene, self.params.table_rows),
+                sql: vec![shown(&queries::CLOSED_LOOP)],
+            });
+        }
+        Ok(Section {
+            id: "closed-loop",
+            title: "Simulated grasp success",
+            intro: "Predicted grasps executed by the simulated gripper (closed loop): physical success, not only rectangle overlap.".into(),
             blocks,
         })
     }

@@ -159,11 +159,77 @@ impl StageKind for FakeTrain {
     }
 }
 
+/// A stand-in for the execute stage: the `last` checkpoint's predictions "executed", lifted
+/// when the prediction lies within 10 px of the image's ground truth or, for one in five
+/// others, by luck, so both kinds of disagreement occur.
+struct FakeExecute;
+
+impl StageKind for FakeExecute {
+    type Params = FakeTrainParams;
+    const KIND: &'static str = "fake_execute";
+    fn describe(&self) -> &'static str {
+        "test: executions from predictions"
+    }
+    fn run(&self, p: &FakeTrainParams, ctx: &StageContext) -> Result<(), StageError> {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(p.seed);
+        let mut gt: HashMap<String, Vec<GraspRecord>> = HashMap::new();
+        for dir in ctx.input_tables(Table::Grasps) {
+            for g in grasp_io::read_records::<GraspRecord>(&dir)? {
+                gt.entry(g.scene_id.clone()).or_default().push(g);
+            }
+        }
+        let mut rows = Vec::new();
+        for dir in ctx.input_tables(Table::Predictions) {
+            for q in grasp_io::read_records::<PredictionRecord>(&dir)? {
+                if q.checkpoint != "last" {
+                    continue;
+                }
+                let near = gt.get(&q.scene_id).is_some_and(|g| {
+                    g.iter()
+                        .any(|g| (g.x_px - q.x_px).hypot(g.y_px - q.y_px) < 10.0)
+                });
+                let executed = gt.contains_key(&q.scene_id);
+                let success = executed && (near || rng.random::<f64>() < 0.2);
+                rows.push(grasp_trials::ExecutionRecord {
+                    run_id: q.run_id,
+                    phase: q.phase,
+                    epoch: q.epoch,
+                    checkpoint: q.checkpoint,
+                    subset: q.subset,
+                    scene_id: q.scene_id,
+                    x_px: q.x_px,
+                    y_px: q.y_px,
+                    width_px: q.width_px,
+                    jaw_px: q.jaw_px,
+                    theta_rad: q.theta_rad,
+                    score: q.score,
+                    executed,
+                    error: (!executed).then(|| "not a simulated scene".into()),
+                    success,
+                    opening_m: 0.05,
+                    opening_at_close_m: 0.02,
+                    grasp_depth_m: Some(0.4),
+                    yaw_rad: q.theta_rad,
+                    contact_left: success,
+                    contact_right: success,
+                    lifted_height_m: if success { 0.1 } else { 0.0 },
+                    steps: 480,
+                });
+            }
+        }
+        let path = ctx.out_path("executions/part-00000.parquet")?;
+        grasp_trials::execute::write_executions(&path, &rows)
+            .map_err(|e| StageError::Other(Box::new(e)))?;
+        Ok(())
+    }
+}
+
 fn registry() -> Registry {
     let mut r = Registry::new();
     r.register(grasp_ingest::stage::IngestStage)
         .register(grasp_ingest::stage::SplitStage)
         .register(FakeTrain)
+        .register(FakeExecute)
         .register(EvaluateStage)
         .register(ReportStage);
     r
@@ -268,9 +334,10 @@ stages:
   splits: {{ kind: split, inputs: [jacquard, cornell, graspnet], params: {{ scheme: object_wise, k: 2, seed: 7 }} }}
   train: {{ kind: fake_train, inputs: [jacquard, cornell, graspnet, splits], params: {{ seed: 3 }} }}
   evaluate: {{ kind: evaluate, inputs: [train, jacquard] }}
+  execute: {{ kind: fake_execute, inputs: [train, jacquard] }}
   report:
     kind: report
-    inputs: [jacquard, cornell, graspnet, splits, train, evaluate]
+    inputs: [jacquard, cornell, graspnet, splits, train, evaluate, execute]
     params: {{ title: Report test, samples: 8, overlays: 8, tile_px: 192 }}
 ",
         d = data.display()
@@ -299,10 +366,11 @@ stages:
     assert!((4..=6).contains(&groups), "{kinds:?}");
     assert_eq!(count("evaluation", "violin"), groups);
     assert_eq!(count("evaluation", "overlay"), 2, "{kinds:?}");
+    assert_eq!(count("closed-loop", "closed-loop"), 1, "{kinds:?}");
     check_files(&report, &figs);
 
     let html = std::fs::read_to_string(report.join("index.html")).unwrap();
-    for id in ["data", "training", "evaluation"] {
+    for id in ["data", "training", "evaluation", "closed-loop"] {
         assert!(
             html.contains(&format!("<section id=\"{id}\">")),
             "no {id} section"

@@ -62,6 +62,14 @@ pub enum BenchWhat {
         #[arg(long, default_value = "reference")]
         scene: String,
     },
+    /// Labelled grasp trials per second (the reference protocol on the reference scene) on one
+    /// core and on all cores (reference: `../shared/anchors/bench_pybullet_grasp.py`).
+    Trials {
+        #[arg(long, default_value_t = 10)]
+        scenes: usize,
+        #[arg(long, default_value_t = 10)]
+        trials_per_scene: u32,
+    },
     /// Training images per second (`SGD` step, `MSE` loss) and inference images per second,
     /// all cores (reference: `../shared/anchors/bench_torch_train.py`, PyTorch with oneDNN).
     Train {
@@ -216,6 +224,27 @@ pub fn bench(args: &BenchArgs) -> Result<()> {
             let t = grasp_sim::bench::bench_scene(*scenes, bench_scene(scene)?);
             throughput_lines(&mut out, "scenes", &t)?;
             writeln!(out, "scene: {:.2} scenes per s", t.one_core_per_s)?;
+        }
+        BenchWhat::Trials {
+            scenes,
+            trials_per_scene,
+        } => {
+            let b = grasp_trials::bench_trials(*scenes, *trials_per_scene)?;
+            writeln!(
+                out,
+                "{} trials ({scenes} scenes × {trials_per_scene}); success rate {:.3}; {:.1} steps per trial; {:.0} physics steps per s",
+                b.trials, b.success_rate, b.steps_per_trial, b.steps_per_s
+            )?;
+            let cpu = b
+                .one_core_per_cpu_s
+                .map_or_else(String::new, |v| format!(", {v:.2} per CPU-second"));
+            writeln!(out, "one core: {:.2} trials per s{cpu}", b.one_core_per_s)?;
+            writeln!(
+                out,
+                "all cores ({} threads): {:.2} trials per s",
+                b.threads, b.all_cores_per_s
+            )?;
+            writeln!(out, "trials: {:.2} per s", b.one_core_per_s)?;
         }
         BenchWhat::Train {
             arch,

@@ -9,7 +9,7 @@ use grasp_schema::Table;
 #[derive(Debug, clap::Args)]
 pub struct SchemaArgs {
     /// Only this table (scenes, grasps, predictions, metrics, runs, splits, or a stage table:
-    /// objects, matches).
+    /// objects, executions, matches).
     pub table: Option<String>,
     /// Write every generated file (`<table>.json`, `README.md`, `pipeline.schema.json`) into DIR.
     #[arg(long, value_name = "DIR", conflicts_with = "check")]
@@ -26,6 +26,12 @@ pub fn stage_tables() -> Vec<grasp_schema::StageTable> {
             grasp_sim::objects_table::OBJECTS_TABLE,
             grasp_sim::objects_table::OBJECTS_DOC,
             grasp_sim::objects_table::objects_schema(),
+        ),
+        (
+            grasp_trials::execute::EXECUTIONS_TABLE,
+            "One row per executed prediction of an `execute` stage: the predicted rectangle run \
+             as a gripper trial on its (regenerated) simulated scene, with the physical outcome.",
+            grasp_trials::execute_schema(),
         ),
         (
             grasp_eval::MATCHES,
