@@ -1,10 +1,14 @@
 # The quickstart: the whole chain at small scale on the real sample data beside the repository
 # (../shared/data), in a local workspace. Run from the repository root:
 #
-#     cargo run --release -p grasp-cli -- run data/pipelines/quickstart.yaml
+#     cargo run -p grasp-cli -- run data/pipelines/quickstart.yaml
 #
-# Paths are relative to this file. Each stage issue extends this file until it is the full
-# sim → ingest → augment → train → evaluate → report chain.
+# Paths are relative to this file. The chain: ingest public samples → split → augment; objects →
+# simulate Mars scenes → label them by gripper trials → split; train in the reference's three
+# phases at small scale (head only on public data → whole network → fine-tune on the simulated
+# scenes); evaluate the predictions (matches) and execute the fine-tuned model's grasps in the
+# simulator (closed loop); a report of everything (stages/report/v-*/report/index.html).
+# The reference study's configuration is data/pipelines/reference.yaml.
 workspace: ../../runs/quickstart
 stages:
   jacquard:
@@ -72,10 +76,42 @@ stages:
       freeze: none
       init_from: head
       optimizer: { kind: adam, lr: 0.0002 }
+  label:
+    kind: label
+    inputs: [sim, objects]
+    description: Monte-Carlo grasp trials of the Robotiq 2F-85 (mapped to two pads) on every Mars scene, successes and failures kept.
+    params:
+      sampling: { trials_per_scene: 12 }
+      gripper: { urdf: ../../../shared/data/gripper/pick-place-robot/urdf/robotiq_2f_85.urdf }
+      seed: 7
+      record: { scenes: [0], trials: [0] }
+  sim_splits:
+    kind: split
+    inputs: [label]
+    description: Object-wise holdout of the simulated scenes (unseen objects in validation).
+    params: { scheme: object_wise, k: 5, seed: 7 }
+  finetune:
+    kind: train
+    inputs: [full, label, sim_splits]
+    description: Phase 3, fine-tune on the simulated planetary scenes from phase 2's best checkpoint.
+    params:
+      <<: *small
+      freeze: none
+      init_from: full
+      split: { scheme: object_wise_5fold, fold: 0 }
+      optimizer: { kind: adam, lr: 0.0001 }
   evaluate:
     kind: evaluate
-    inputs: [full, jacquard]
+    inputs: [full, finetune, jacquard, label]
+    description: Every prediction against every ground-truth rectangle of its scene.
+  execute:
+    kind: execute
+    inputs: [finetune, sim, objects]
+    description: Closed loop, the fine-tuned model's validation predictions executed by the simulated gripper.
+    params:
+      subset: val
+      gripper: { urdf: ../../../shared/data/gripper/pick-place-robot/urdf/robotiq_2f_85.urdf }
   report:
     kind: report
-    inputs: [jacquard, cornell, graspnet, splits, augmented, sim, head, full, evaluate]
+    inputs: [jacquard, cornell, graspnet, splits, augmented, sim, label, sim_splits, head, full, finetune, evaluate, execute]
     params: { title: grasp quickstart }

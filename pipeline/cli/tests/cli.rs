@@ -234,3 +234,22 @@ fn bad_pipelines_and_missing_files_get_clear_errors() {
         "{err}"
     );
 }
+
+/// The shipped pipelines parse and validate (every param of every stage), and the dry run
+/// plans every stage.
+#[test]
+fn shipped_pipelines_validate() {
+    let dir = repo().join("data/pipelines");
+    let mut names = Vec::new();
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "yaml") {
+            names.push(path.file_name().unwrap().to_string_lossy().into_owned());
+            let out = run_ok(grasp().arg("status").arg(&path));
+            let text = stdout(&out);
+            assert!(text.contains("report"), "{}: {text}", path.display());
+        }
+    }
+    names.sort();
+    assert_eq!(names, ["quickstart.yaml", "reference.yaml"]);
+}
