@@ -253,3 +253,88 @@ fn shipped_pipelines_validate() {
     names.sort();
     assert_eq!(names, ["quickstart.yaml", "reference.yaml"]);
 }
+
+/// `grasp predict` with the checkpoint of a tiny train stage: one rectangle inside the image
+/// on stdout (text and JSON), the overlay written, bad input named.
+#[test]
+fn predict_prints_and_draws_the_rectangle() {
+    let Some(data) = sample_data() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let root = data.join("jacquard/Jacquard_Samples/Samples");
+    let p = dir.path().join("p.yaml");
+    std::fs::write(
+        &p,
+        format!(
+            "workspace: ws
+stages:
+  jacquard: {{ kind: ingest, params: {{ format: jacquard, root: {} }} }}
+  tiny:
+    kind: train
+    inputs: [jacquard]
+    params: {{ arch: {{ custom: {{ block: basic, layers: [1, 1, 1, 1], planes: 4 }} }}, image_size: 32,
+              head_hidden: 8, epochs: 1, batch_size: 8, tensorboard: false, predictions: false }}
+",
+            root.display()
+        ),
+    )
+    .unwrap();
+    run_ok(grasp().arg("run").arg(&p));
+    let stage = dir.path().join("ws/stages/tiny");
+    let version = std::fs::read_dir(&stage)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.is_dir())
+        .unwrap();
+    let view = root.join("1a9fa4c269cfcc1b738e43095496b061/0_1a9fa4c269cfcc1b738e43095496b061");
+    let rgb = view.with_file_name(format!(
+        "{}_RGB.png",
+        view.file_name().unwrap().to_string_lossy()
+    ));
+    let depth = view.with_file_name(format!(
+        "{}_perfect_depth.tiff",
+        view.file_name().unwrap().to_string_lossy()
+    ));
+    let drawn = dir.path().join("drawn.png");
+    let text = stdout(&run_ok(
+        grasp()
+            .args(["predict", "--checkpoint"])
+            .arg(&version)
+            .arg(&rgb)
+            .arg(&depth)
+            .arg("--draw")
+            .arg(&drawn),
+    ));
+    assert!(
+        text.starts_with("x_px=") && text.contains("theta_rad="),
+        "{text}"
+    );
+    assert!(image::open(&drawn).unwrap().width() >= 640);
+    let json = stdout(&run_ok(
+        grasp()
+            .args(["predict", "--json", "--checkpoint"])
+            .arg(&version)
+            .arg(&rgb),
+    ));
+    let v: serde_json::Value = serde_json::from_str(json.trim()).unwrap();
+    let x = v["x_px"].as_f64().unwrap();
+    assert!((0.0..1024.0).contains(&x), "{v}");
+    assert!(v["theta_rad"].as_f64().unwrap().abs() <= std::f64::consts::FRAC_PI_2);
+    // A depth file of the wrong size is named in the error.
+    let small = dir.path().join("small.tiff");
+    image::ImageBuffer::<image::Luma<u16>, _>::new(4, 4)
+        .save(&small)
+        .unwrap();
+    let out = grasp()
+        .args(["predict", "--checkpoint"])
+        .arg(&version)
+        .arg(&rgb)
+        .arg(&small)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("small.tiff"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
