@@ -56,6 +56,16 @@ impl std::fmt::Debug for SceneCatalog {
     }
 }
 
+/// Whether a committed output holds an `objects` table. The `objects` stage writes its table
+/// as plain files (`objects/part-*.parquet` beside the meshes), so it is listed in the
+/// manifest's `files`, not its `tables`: look at both, and at the folder itself.
+pub fn has_objects_table(manifest: &grasp_io::Manifest, version_dir: &Path) -> bool {
+    let prefix = format!("{OBJECTS_TABLE}/");
+    manifest.tables.contains_key(OBJECTS_TABLE)
+        || manifest.files.iter().any(|f| f.starts_with(&prefix))
+        || version_dir.join(OBJECTS_TABLE).is_dir()
+}
+
 /// Reads an `objects` table folder (URDFs relative to `version_dir`).
 pub fn read_object_models(
     stage: &str,
@@ -143,10 +153,10 @@ impl SceneCatalog {
                     let Ok(Some(m)) = ws.read_manifest(name) else {
                         continue;
                     };
-                    if &m.fingerprint != fingerprint || !m.tables.contains_key(OBJECTS_TABLE) {
+                    let version_dir = ws.output_dir(name).join(&m.version);
+                    if &m.fingerprint != fingerprint || !has_objects_table(&m, &version_dir) {
                         continue;
                     }
-                    let version_dir = ws.output_dir(name).join(&m.version);
                     objects.extend(read_object_models(name, &version_dir)?);
                 }
             }

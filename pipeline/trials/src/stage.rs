@@ -8,7 +8,7 @@ use grasp_schema::{GraspRecord, PredictionRecord, SceneRecord, Table};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::catalog::{SceneCatalog, read_object_models};
+use crate::catalog::{SceneCatalog, has_objects_table, read_object_models};
 use crate::execute::{EXECUTIONS_TABLE, execute, write_executions};
 use crate::gripper::{GripperDrive, GripperGeometry, GripperSpec};
 use crate::label::{ImageGrasp, Sampling, label_scene};
@@ -112,7 +112,9 @@ impl Default for LabelParams {
 }
 
 /// The `simulate` input and the object models the trial stages need.
-fn catalog(ctx: &StageContext) -> Result<(SceneCatalog, &InputOutput), StageError> {
+fn catalog(
+    ctx: &StageContext,
+) -> Result<(SceneCatalog, &InputOutput, HashSet<String>), StageError> {
     let sim = ctx
         .inputs
         .iter()
@@ -120,14 +122,39 @@ fn catalog(ctx: &StageContext) -> Result<(SceneCatalog, &InputOutput), StageErro
         .ok_or_else(|| StageError::msg("no input is a simulate stage"))?;
     let mut extra = Vec::new();
     for i in &ctx.inputs {
-        if i.table_dir(grasp_sim::objects_table::OBJECTS_TABLE)
-            .is_some()
-        {
+        if has_objects_table(&i.manifest, &i.dir) {
             extra.extend(read_object_models(&i.stage, &i.dir).map_err(boxed)?);
         }
     }
     let cat = SceneCatalog::from_input(sim, extra, &ctx.base_dir).map_err(boxed)?;
-    Ok((cat, sim))
+    // Every scene the simulate stage wrote must be regenerable: an id the catalog does not
+    // know means the object models differ from the ones the simulate stage used (e.g. its
+    // objects input was not found and the default tube stood in), so fail loudly instead of
+    // skipping scenes.
+    let present = match sim.table_dir(Table::Scenes.name()) {
+        Some(dir) => scene_ids(&dir)?,
+        None => HashSet::new(),
+    };
+    {
+        let mut missing: Vec<&String> = present
+            .iter()
+            .filter(|id| cat.index_of(id).is_none())
+            .collect();
+        if !missing.is_empty() {
+            missing.sort();
+            let objects: Vec<&str> = cat.objects.iter().map(|o| o.object_id.as_str()).collect();
+            return Err(StageError::msg(format!(
+                "{} of the {} scenes of `{}` cannot be regenerated from its params with the \
+                 objects [{}] (first: {}); are the simulate stage's objects among the inputs?",
+                missing.len(),
+                present.len(),
+                sim.stage,
+                objects.join(", "),
+                missing[0]
+            )));
+        }
+    }
+    Ok((cat, sim, present))
 }
 
 fn check_inputs(inputs: &BTreeMap<String, String>, what: &str) -> Result<(), String> {
@@ -184,11 +211,7 @@ impl StageKind for LabelStage {
 
     fn run(&self, p: &LabelParams, ctx: &StageContext) -> Result<(), StageError> {
         let geometry = p.gripper.geometry(&ctx.base_dir).map_err(boxed)?;
-        let (cat, sim) = catalog(ctx)?;
-        let present: HashSet<String> = match sim.table_dir(Table::Scenes.name()) {
-            Some(dir) => scene_ids(&dir)?,
-            None => HashSet::new(),
-        };
+        let (cat, sim, present) = catalog(ctx)?;
         let indices: Vec<u64> = (0..cat.len())
             .filter(|i| ctx.shard.is_none_or(|s| s.owns(*i as usize)))
             .collect();
@@ -414,7 +437,7 @@ impl StageKind for ExecuteStage {
 
     fn run(&self, p: &ExecuteParams, ctx: &StageContext) -> Result<(), StageError> {
         let geometry = p.gripper.geometry(&ctx.base_dir).map_err(boxed)?;
-        let (cat, _) = catalog(ctx)?;
+        let (cat, _, _) = catalog(ctx)?;
         let mut preds: Vec<PredictionRecord> = Vec::new();
         for dir in ctx.input_tables(Table::Predictions) {
             preds.extend(grasp_io::read_records::<PredictionRecord>(&dir)?);

@@ -210,3 +210,112 @@ fn manual_mode_records_frames_and_execute_runs_predictions() {
         .count();
     assert!(same >= 2, "{same} of 3 executions reproduce their label");
 }
+
+fn sample_banana() -> Option<std::path::PathBuf> {
+    let dir = std::env::var_os("GRASP_SAMPLE_DATA").map_or_else(
+        || std::path::PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data")),
+        std::path::PathBuf::from,
+    );
+    let p =
+        dir.join("ycb/pybullet_object_models/ycb_objects/YcbBanana/textured_simple_reoriented.obj");
+    if p.is_file() {
+        return Some(p);
+    }
+    assert!(
+        std::env::var_os("CI").is_none(),
+        "sample data missing at {}",
+        dir.display()
+    );
+    eprintln!(
+        "notice: sample data not found at {}; tubes only",
+        dir.display()
+    );
+    None
+}
+
+/// Regression: the `objects` stage lists its table under the manifest's `files`, not its
+/// `tables`, so the trial stages did not find it and regenerated every scene with the default
+/// tube: only the scenes of the first object (`tube_000`) matched and were labelled. Every
+/// simulated scene, tubes and meshes, must be labelled, whether the objects stage is among
+/// the label stage's inputs or only the simulate stage's.
+#[test]
+fn every_simulated_scene_of_every_object_is_labelled() {
+    let dir = tempfile::tempdir().unwrap();
+    let banana = sample_banana();
+    let meshes = match &banana {
+        Some(p) => format!(
+            "      meshes: [ {{ path: {}, scale: {{ factor: 1.0 }} }} ]\n",
+            p.display()
+        ),
+        None => String::new(),
+    };
+    let yaml = format!(
+        "workspace: ws
+stages:
+  objects:
+    kind: objects
+    params:
+      tubes: {{ count: 2 }}
+      seed: 7
+{meshes}  sim:
+    kind: simulate
+    inputs: [objects]
+    params:
+      scenes: 6
+      seed: 5
+      ground: {{ type: plane }}
+      rocks: null
+      camera: {{ intrinsics: {{ custom: {{ width_px: 160, height_px: 120, fx: 103.92, fy: 103.92, cx: 79.5, cy: 59.5 }} }} }}
+      lighting: {{ shadow_map_px: 0 }}
+  label:
+    kind: label
+    inputs: [sim, objects]
+    params: {{ sampling: {{ trials_per_scene: 2 }}, seed: 2 }}
+  label_via_sim:
+    kind: label
+    inputs: [sim]
+    params: {{ sampling: {{ trials_per_scene: 2 }}, seed: 2 }}
+"
+    );
+    let path = dir.path().join("pipeline.yaml");
+    std::fs::write(&path, yaml).unwrap();
+    let mut reg = registry();
+    reg.register(grasp_sim::stage::ObjectsStage);
+    let plan = Plan::load(&path, &reg).unwrap();
+    let opts = RunOptions {
+        quiet: true,
+        ..RunOptions::default()
+    };
+    let s = grasp_engine::run(&plan, &opts).unwrap();
+    assert!(
+        s.stages.iter().all(|st| st.outcome == StageOutcome::Done),
+        "{:?}",
+        s.stages
+    );
+    let read = |stage: &str, table: &str| {
+        let m = plan.workspace.read_manifest(stage).unwrap().unwrap();
+        plan.workspace.table_dir(stage, &m, table)
+    };
+    let sim: Vec<SceneRecord> = grasp_io::read_records(&read("sim", "scenes")).unwrap();
+    let mut objects: Vec<&str> = sim.iter().map(|s| s.object_id.as_str()).collect();
+    objects.sort_unstable();
+    objects.dedup();
+    let mut expected = vec!["tube_000", "tube_001"];
+    if banana.is_some() {
+        expected.insert(0, "YcbBanana");
+    }
+    assert_eq!(objects, expected, "every object has a simulated scene");
+    let mut sim_ids: Vec<&str> = sim.iter().map(|s| s.scene_id.as_str()).collect();
+    sim_ids.sort_unstable();
+    for stage in ["label", "label_via_sim"] {
+        let scenes: Vec<SceneRecord> = grasp_io::read_records(&read(stage, "scenes")).unwrap();
+        let grasps: Vec<GraspRecord> = grasp_io::read_records(&read(stage, "grasps")).unwrap();
+        let mut ids: Vec<&str> = scenes.iter().map(|s| s.scene_id.as_str()).collect();
+        ids.sort_unstable();
+        assert_eq!(ids, sim_ids, "{stage}: every simulated scene is labelled");
+        for id in &sim_ids {
+            let n = grasps.iter().filter(|g| g.scene_id == *id).count();
+            assert_eq!(n, 2, "{stage}: scene {id} has its trials");
+        }
+    }
+}
