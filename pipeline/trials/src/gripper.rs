@@ -84,6 +84,12 @@ impl GripperGeometry {
         }
     }
 
+    /// Height of the pads' centre in the palm frame, metres (negative: below the palm).
+    /// Each finger's body frame sits there, on its pad's inner face.
+    pub fn pad_centre_z_m(&self) -> f64 {
+        -self.tip_offset_m + self.pad_length_m / 2.0
+    }
+
     /// Checks ranges.
     pub fn validate(&self) -> Result<(), String> {
         let all = [
@@ -474,12 +480,14 @@ impl GripperBodies {
             g.pad_depth_m as f32,
             g.pad_length_m as f32,
         );
-        let zc = -(g.tip_offset_m as f32) + l / 2.0;
+        let zc = g.pad_centre_z_m() as f32;
         let mut fingers = [palm; 2];
         let mut joints = [ImpulseJointHandle::invalid(); 2];
         let mut finger_colliders = [palm_collider; 2];
         for (k, sign) in [1.0f32, -1.0].into_iter().enumerate() {
-            let local = Vec3::new(sign * q, 0.0, 0.0);
+            // The finger's frame: on its pad's inner face at the pad's mid-height (see
+            // `pad_centre_z_m`), so the joint acts where the pad's contact forces do.
+            let local = Vec3::new(sign * q, 0.0, zc);
             let body = world.insert_body(
                 RigidBodyBuilder::dynamic()
                     .pose(rapier3d::math::Pose::from_parts(
@@ -491,22 +499,28 @@ impl GripperBodies {
             let c = world.insert_collider(
                 material(
                     ColliderBuilder::cuboid(t / 2.0, d / 2.0, l / 2.0)
-                        .translation(Vec3::new(sign * t / 2.0, 0.0, zc))
+                        .translation(Vec3::new(sign * t / 2.0, 0.0, 0.0))
                         .density(g.finger_mass_kg as f32 / (t * d * l)),
                     drive.friction,
                 ),
                 Some(body),
             );
             let joint = PrismaticJointBuilder::new(Vec3::new(sign, 0.0, 0.0))
-                .local_anchor1(Vec3::ZERO)
+                .local_anchor1(Vec3::new(0.0, 0.0, zc))
                 .local_anchor2(Vec3::ZERO)
                 .limits([0.0, (g.max_opening_m / 2.0) as f32])
                 .motor_model(MotorModel::ForceBased)
                 .motor_velocity(0.0, 1.0e3)
                 .motor_max_force(drive.finger_force_n as f32)
                 .contacts_enabled(false);
-            // Both anchors at the body origins: the joint coordinate is the distance of the
-            // finger frame (its pad's inner face) from the palm centre line.
+            // The joint coordinate is the distance of the finger frame (its pad's inner
+            // face) from the palm's centre line. Anchoring it at the pad, not at the palm
+            // centre, matters for long fingers: with the anchor `tip_offset` above a light
+            // pad, the pad's contact forces act through a long lever on a tiny rotational
+            // inertia (the Robotiq's 7 g pad 0.09 m below the palm: an effective mass at the
+            // anchor ~50× below the pad's), which a single-step PGS solve cannot converge,
+            // and the pads rotate off the object during the lift. The palm is kinematic, so
+            // where the anchor sits along the rigid finger changes only the conditioning.
             let j = world.insert_impulse_joint(palm, body, joint);
             fingers[k] = body;
             joints[k] = j;
@@ -568,11 +582,12 @@ impl GripperBodies {
             p.set_next_kinematic_position(pose);
         }
         let q = (opening_m / 2.0).clamp(0.0, (self.geometry.max_opening_m / 2.0) as f32);
+        let zc = self.geometry.pad_centre_z_m() as f32;
         for (k, sign) in [1.0f32, -1.0].into_iter().enumerate() {
             if let Some(f) = world.bodies.get_mut(self.fingers[k]) {
                 f.set_position(
                     rapier3d::math::Pose::from_parts(
-                        position_m + rot * Vec3::new(sign * q, 0.0, 0.0),
+                        position_m + rot * Vec3::new(sign * q, 0.0, zc),
                         rot,
                     ),
                     true,
@@ -636,7 +651,8 @@ impl GripperBodies {
         .any(|c| Self::touches(world, c, None, tolerance_m))
     }
 
-    /// World poses of the palm and the two fingers, for rendering.
+    /// World poses of the palm and the two fingers' frames (each on its pad's inner face at
+    /// the pad's mid-height), for rendering.
     pub fn poses(&self, world: &PhysicsWorld) -> [(Vec3, Quat); 3] {
         let p = |h: RigidBodyHandle| {
             let b = &world.bodies[h];

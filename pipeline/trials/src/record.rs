@@ -79,11 +79,11 @@ fn gripper_instances(world: &SimWorld, g: &GripperBodies) -> Vec<Instance> {
         geo.pad_depth_m as f32 / 2.0,
         geo.pad_length_m as f32 / 2.0,
     );
-    let zc = -(geo.tip_offset_m as f32) + half.z;
+    // A finger's frame is on its pad's inner face at the pad's mid-height.
     let pad = |sign: f32| {
         let mut m: Mesh = cuboid(half);
         for p in &mut m.positions {
-            *p += Vec3::new(sign * half.x, 0.0, zc);
+            *p += Vec3::new(sign * half.x, 0.0, 0.0);
         }
         Arc::new(m)
     };

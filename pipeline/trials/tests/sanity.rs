@@ -1,6 +1,7 @@
 //! Label sanity on parametric tubes (the reference tube, the reference scene): random-trial
 //! success in a plausible band; a centred grasp across the tube succeeds; along its axis or
-//! beside it fails. Also the Robotiq-mapped gripper lifts the tube.
+//! beside it fails. Also the Robotiq-mapped gripper lifts the tube with the default solver and
+//! its random trials succeed at a plausible rate.
 
 use std::sync::Arc;
 
@@ -145,12 +146,41 @@ fn robotiq_mapped_gripper_lifts_the_tube() {
         yaw_rad: axis + std::f64::consts::FRAC_PI_2,
         opening_m: 0.06,
     };
-    // Known limit: with the long Robotiq fingers the one-substep `pgs` mode loses the pads;
-    // TGS substeps hold them.
-    let protocol = Protocol {
-        solver_mode: SolverMode::Substeps,
-        ..Protocol::default()
-    };
-    let o = tw.run(&cmd, &protocol);
-    assert!(o.success, "{g:?} {o:?}");
+    // With the default one-step `pgs` solve (this failed while the finger joints were
+    // anchored at the palm, 0.09 m above the light pads) and with TGS substeps.
+    for solver_mode in [SolverMode::Pgs, SolverMode::Substeps] {
+        let protocol = Protocol {
+            solver_mode,
+            ..Protocol::default()
+        };
+        let o = tw.run(&cmd, &protocol);
+        assert!(o.success, "{solver_mode:?} {g:?} {o:?}");
+        assert!(o.lifted_height_m > 0.09, "{solver_mode:?} {o:?}");
+    }
+}
+
+#[test]
+fn robotiq_random_trials_succeed_at_a_plausible_rate() {
+    let urdf = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../../shared/data/gripper/pick-place-robot/urdf/robotiq_2f_85.urdf");
+    if !urdf.is_file() {
+        eprintln!("notice: {} missing; skipped", urdf.display());
+        return;
+    }
+    let g = GripperGeometry::from_urdf(&urdf).unwrap();
+    let (mut n, mut ok) = (0usize, 0usize);
+    for i in 0..4 {
+        let s = scene(10 + i);
+        let tw = TrialWorld::new(&s.snapshot, g, GripperDrive::default());
+        let sampling = Sampling {
+            trials_per_scene: 8,
+            ..Sampling::default()
+        };
+        for t in label_scene(&s, &tw, &sampling, &Protocol::default(), 1, None) {
+            n += 1;
+            ok += usize::from(t.outcome.success);
+        }
+    }
+    let rate = ok as f64 / n as f64;
+    assert!((0.08..=0.6).contains(&rate), "success rate {rate}");
 }
