@@ -37,7 +37,8 @@ pub use space::{Distribution, ParamValues, Space};
 pub use stage::{ObjectiveConfig, Search, SearchParams};
 pub use study::{Journal, Objective, Reporter, StudyConfig, Trial, Verdict, run_study};
 pub use trials::{
-    TRIALS_TABLE, TrialParam, TrialRecord, TrialState, read_trials, trials_schema, write_trials,
+    TRIALS_DOC, TRIALS_TABLE, TrialParam, TrialRecord, TrialState, read_trials, trials_schema,
+    write_trials,
 };
 
 /// Which objective is better.

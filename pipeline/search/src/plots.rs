@@ -173,6 +173,68 @@ pub fn slices(trials: &[TrialRecord]) -> Vec<SlicePoint> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::trials::TrialParam;
+
+    /// The fixture of `sql/search_history.slt` and `sql/search_importance.slt`, study s.
+    fn fixture() -> Vec<TrialRecord> {
+        let rows = [
+            (0, TrialState::Complete, Some(0.1), 1.0, 0),
+            (1, TrialState::Complete, Some(0.3), 2.0, 1),
+            (2, TrialState::Pruned, None, 3.0, 0),
+            (3, TrialState::Complete, Some(0.2), 4.0, 0),
+            (4, TrialState::Complete, Some(0.5), 5.0, 1),
+            (5, TrialState::Failed, None, 9.0, 1),
+            (6, TrialState::Complete, Some(0.4), 6.0, 0),
+        ];
+        rows.iter()
+            .map(|&(id, state, objective, x, c)| TrialRecord {
+                study: "s".into(),
+                trial_id: id,
+                state,
+                params_json: String::new(),
+                params: vec![
+                    TrialParam {
+                        name: "c".into(),
+                        kind: "categorical".into(),
+                        value: f64::from(c),
+                        label: ["a", "b"][c as usize].into(),
+                    },
+                    TrialParam {
+                        name: "x".into(),
+                        kind: "float".into(),
+                        value: x,
+                        label: x.to_string(),
+                    },
+                ],
+                intermediate: Vec::new(),
+                objective,
+                direction: "maximize".into(),
+                seconds: 0.0,
+                seed: 0,
+                sampler: "random".into(),
+                error: None,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn plot_data_matches_the_sql_fixtures() {
+        let t = fixture();
+        let best: Vec<Option<f64>> = optimization_history(&t, Direction::Maximize)
+            .iter()
+            .map(|h| h.best_so_far)
+            .collect();
+        assert_eq!(best, [0.1, 0.3, 0.3, 0.3, 0.5, 0.5, 0.5].map(Some).to_vec());
+        let imp = param_importance(&t);
+        assert_eq!(imp[0].param, "x");
+        assert!((imp[0].eta_squared - 0.8).abs() < 1e-9);
+        assert!((imp[1].eta_squared - 1.0 / 3.0).abs() < 1e-9);
+        assert!((imp[0].importance - 0.705_882).abs() < 1e-6);
+        assert!((imp[1].importance - 0.294_118).abs() < 1e-6);
+        let s = slices(&t);
+        assert_eq!(s.len(), 10);
+        assert_eq!((s[0].param.as_str(), s[0].label.as_str()), ("c", "a"));
+    }
 
     #[test]
     fn ntile_matches_sql() {

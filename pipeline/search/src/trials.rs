@@ -17,6 +17,11 @@ use crate::SearchError;
 /// Name of the table (its folder in a stage output).
 pub const TRIALS_TABLE: &str = "trials";
 
+/// One sentence on what a row is (for `schemas/`).
+pub const TRIALS_DOC: &str = "One row per trial of a `search` stage's study: the searched \
+     params, how it ended (complete, pruned, failed), the objective metric after each epoch, \
+     the objective, seconds and seed.";
+
 /// How a trial ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]

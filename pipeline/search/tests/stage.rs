@@ -209,3 +209,35 @@ fn a_search_over_a_tiny_train_stage_runs_prunes_resumes_and_feeds_init_from() {
     assert_eq!(read_trials(&v3.join("trials")).unwrap().len(), 8);
     assert!(log_of(&plan2, "tune").contains("8 trials recorded, 0 to run"));
 }
+
+#[test]
+fn validation_names_bad_params_and_unknown_keys() {
+    let dir = tempfile::tempdir().unwrap();
+    let bad = |params: &str| {
+        let yaml = format!(
+            "workspace: ws\nstages:\n  data: {{ kind: synth, params: {{ n: 2, size: 48, seed: 0 }} }}\n  s: {{ kind: search, inputs: [data], params: {{ train: {{ split: {{ scheme: image_wise_holdout }} }}, {params} }} }}\n"
+        );
+        let p = dir.path().join("p.yaml");
+        std::fs::write(&p, yaml).unwrap();
+        Plan::load(&p, &registry()).unwrap_err().to_string()
+    };
+    let lr = "space: { optimizer.lr: { type: log_uniform, low: 1.0e-4, high: 1.0e-2 } }";
+    assert!(bad(&format!("{lr}, n_trialz: 3")).contains("n_trialz"));
+    assert!(
+        bad("space: { optimizer.lr: { type: uniform, low: 0.0, high: 1.0, stpe: 0.1 } }")
+            .contains("stpe")
+    );
+    assert!(
+        bad("space: { optimizer.lr: { type: log_uniform, low: 0.0, high: 1.0 } }")
+            .contains("space.optimizer.lr")
+    );
+    // A value outside what train accepts, named with the parameter.
+    let e = bad("space: { dropout: { type: uniform, low: 0.0, high: 1.5 } }");
+    assert!(e.contains("space.dropout") && e.contains("dropout"), "{e}");
+    assert!(bad(&format!("{lr}, sampler: {{ kind: tpe, gama: 0.2 }}")).contains("gama"));
+    assert!(bad(&format!("{lr}, pruner: {{ kind: median, warmup: 1 }}")).contains("warmup"));
+    assert!(bad(&format!("{lr}, parallel: 4096")).contains("parallel"));
+    assert!(bad(&format!("{lr}, train: {{ epochz: 1 }}")).contains("epochz"));
+    assert!(bad(&format!("{lr}, train: {{ epochs: 1 }}")).contains("objective.subset"));
+    assert!(bad("space: {}").contains("space"));
+}
