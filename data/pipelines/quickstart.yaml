@@ -6,8 +6,9 @@
 # Paths are relative to this file. The chain: ingest public samples → split → augment; objects →
 # simulate Mars scenes → label them by gripper trials → split; train in the reference's three
 # phases at small scale (head only on public data → whole network → fine-tune on the simulated
-# scenes); evaluate the predictions (matches) and execute the fine-tuned model's grasps in the
-# simulator (closed loop); a report of everything (stages/report/v-*/report/index.html).
+# scenes, starting from the best trial of a small hyper-parameter search); evaluate the
+# predictions (matches) and execute the fine-tuned model's grasps in the simulator (closed
+# loop); a report of everything (stages/report/v-*/report/index.html).
 # The reference study's configuration is data/pipelines/reference.yaml.
 workspace: ../../runs/quickstart
 stages:
@@ -90,14 +91,36 @@ stages:
     inputs: [label]
     description: Object-wise holdout of the simulated scenes (unseen objects in validation).
     params: { scheme: object_wise, k: 5, seed: 7 }
+  tune:
+    kind: search
+    inputs: [full, label, sim_splits]
+    description: Hyper-parameter search for the fine-tuning phase (TPE, median pruning); resumes from its trials table.
+    params:
+      train:
+        <<: *small
+        freeze: none
+        init_from: full
+        split: { scheme: object_wise_5fold, fold: 0 }
+        epochs: 2
+        predictions: false
+        tensorboard: false
+      space:
+        optimizer.lr: { type: log_uniform, low: 1.0e-5, high: 1.0e-3 }
+        dropout: { type: uniform, low: 0.0, high: 0.5 }
+        optimizer.kind: { type: categorical, choices: [adam, sgd] }
+      objective: { metric: mean_iou, subset: val, direction: maximize, reduce: best }
+      sampler: { kind: tpe, n_startup_trials: 3 }
+      pruner: { kind: median, n_startup_trials: 2, n_warmup_epochs: 0 }
+      n_trials: 6
+      seed: 7
   finetune:
     kind: train
-    inputs: [full, label, sim_splits]
-    description: Phase 3, fine-tune on the simulated planetary scenes from phase 2's best checkpoint.
+    inputs: [tune, label, sim_splits]
+    description: Phase 3, fine-tune on the simulated planetary scenes from the search's best trial (itself from phase 2's best checkpoint).
     params:
       <<: *small
       freeze: none
-      init_from: full
+      init_from: tune
       split: { scheme: object_wise_5fold, fold: 0 }
       optimizer: { kind: adam, lr: 0.0001 }
   evaluate:
@@ -113,5 +136,5 @@ stages:
       gripper: { urdf: ../../../shared/data/gripper/pick-place-robot/urdf/robotiq_2f_85.urdf }
   report:
     kind: report
-    inputs: [jacquard, cornell, graspnet, splits, augmented, sim, label, sim_splits, head, full, finetune, evaluate, execute]
+    inputs: [jacquard, cornell, graspnet, splits, augmented, sim, label, sim_splits, head, full, tune, finetune, evaluate, execute]
     params: { title: grasp quickstart }

@@ -248,8 +248,23 @@ pub(crate) fn staleness(plan: &Plan, stage: &PlannedStage) -> Result<Option<Stri
     let Some(m) = plan.workspace.read_manifest(&stage.output)? else {
         return Ok(Some("no committed output".into()));
     };
+    // Inputs rerun since with other results (same fingerprint: `--force`, changed stage code).
+    let mut rerun = Vec::new();
+    for (input, read) in &m.input_digests {
+        let Some(up) = plan.stage(input) else {
+            continue;
+        };
+        if let Some(now) = plan.workspace.read_manifest(&up.output)?
+            && now.content_digest.as_ref().is_some_and(|d| d != read)
+        {
+            rerun.push(format!(
+                "input `{input}` was rerun with other results ({})",
+                now.version
+            ));
+        }
+    }
     if m.fingerprint == stage.fingerprint {
-        return Ok(None);
+        return Ok((!rerun.is_empty()).then(|| rerun.join("; ")));
     }
     let mut why = Vec::new();
     if m.kind != stage.kind.kind() {
@@ -282,6 +297,7 @@ pub(crate) fn staleness(plan: &Plan, stage: &PlannedStage) -> Result<Option<Stri
     if m.source_digest != stage.source_digest {
         why.push("source files changed".into());
     }
+    why.extend(rerun);
     if why.is_empty() {
         why.push("stage code version changed".into());
     }
@@ -598,6 +614,25 @@ fn error_chain(e: &dyn std::error::Error) -> String {
 }
 
 /// Tables (sub-folders with Parquet parts) and other files of an output folder.
+/// BLAKE3 over a committed version's files: each relative path, its length and its bytes, in
+/// path order, so equal outputs have equal digests whatever the run.
+fn content_digest(dir: &Path) -> Result<String, IoError> {
+    let mut files = Vec::new();
+    collect_files(dir, dir, &mut files);
+    files.sort();
+    let mut h = blake3::Hasher::new();
+    for rel in &files {
+        let path = dir.join(rel);
+        let mut file = fs::File::open(&path).map_err(io_err("reading", &path))?;
+        let len = file.metadata().map_err(io_err("reading", &path))?.len();
+        h.update(rel.as_bytes());
+        h.update(&[0]);
+        h.update(&len.to_le_bytes());
+        std::io::copy(&mut file, &mut h).map_err(io_err("reading", &path))?;
+    }
+    Ok(h.finalize().to_hex().to_string())
+}
+
 fn scan_output(dir: &Path) -> Result<(BTreeMap<String, u64>, Vec<String>), IoError> {
     let mut tables = BTreeMap::new();
     let mut files = Vec::new();
@@ -744,6 +779,11 @@ fn execute_inner(
         version: version.clone(),
         params: stage.params.clone(),
         inputs: stage.input_fingerprints.clone(),
+        input_digests: inputs
+            .iter()
+            .filter_map(|i| Some((i.stage.clone(), i.manifest.content_digest.clone()?)))
+            .collect(),
+        content_digest: Some(content_digest(&final_dir)?),
         tables: tables.clone(),
         files,
         committed_at_us: now_us(),

@@ -461,6 +461,50 @@ fn force_only_from_and_dry_run() {
     );
 }
 
+/// A rerun input with the same fingerprint but other bytes (changed stage code, `--force` of a
+/// non-deterministic stage) makes its downstream stale; the same bytes do not (`--force b`
+/// above leaves `c` skipped).
+#[test]
+fn an_input_rerun_with_other_results_makes_downstream_stale() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = plan(&write_pipeline(dir.path(), CHAIN));
+    grasp_engine::run(&p, &quiet()).unwrap();
+    let mut m = p.workspace.read_manifest("b").unwrap().unwrap();
+    assert_eq!(m.content_digest.as_ref().map(String::len), Some(64));
+    let c = p.workspace.read_manifest("c").unwrap().unwrap();
+    assert_eq!(c.input_digests.get("b"), m.content_digest.as_ref());
+    // As if `b` had been rerun by newer code that writes other rows.
+    m.content_digest = Some("0".repeat(64));
+    p.workspace.write_manifest("b", &m).unwrap();
+    let s = grasp_engine::run(
+        &p,
+        &RunOptions {
+            dry_run: true,
+            ..quiet()
+        },
+    )
+    .unwrap();
+    match &s.stages[2].outcome {
+        StageOutcome::WouldRun(why) => {
+            assert!(
+                why.contains("input `b` was rerun with other results"),
+                "{why}"
+            );
+        }
+        other => panic!("{other:?}"),
+    }
+    let s = grasp_engine::run(&p, &quiet()).unwrap();
+    assert_eq!(
+        outcomes(&s),
+        [
+            ("a".into(), "skipped"),
+            ("b".into(), "skipped"),
+            ("c".into(), "done"),
+            ("d".into(), "skipped")
+        ]
+    );
+}
+
 #[test]
 fn a_failing_stage_blocks_its_downstream_and_keeps_old_output() {
     let dir = tempfile::tempdir().unwrap();

@@ -44,9 +44,12 @@ query!(
     "closed_loop_summary",
     ["executions", "matches"]
 );
+query!(SEARCH_HISTORY, "search_history", ["trials"]);
+query!(SEARCH_IMPORTANCE, "search_importance", ["trials"]);
+query!(SEARCH_SLICES, "search_slices", ["trials"]);
 
 /// Every query file, in report order.
-pub const ALL: [Query; 11] = [
+pub const ALL: [Query; 14] = [
     DATASET_SOURCES,
     GRASP_PARAMS,
     SPLIT_COUNTS,
@@ -58,6 +61,9 @@ pub const ALL: [Query; 11] = [
     BREAKDOWN_SPLITS,
     CLOSED_LOOP_SUMMARY,
     CLOSED_LOOP,
+    SEARCH_HISTORY,
+    SEARCH_IMPORTANCE,
+    SEARCH_SLICES,
 ];
 
 /// The IoU thresholds of the heatmap and violin queries: 0.05, 0.10, …, 0.50.

@@ -40,6 +40,14 @@ pub struct Manifest {
     pub params: serde_json::Value,
     /// Input name → fingerprint it was computed from.
     pub inputs: BTreeMap<String, String>,
+    /// Input name → the content digest of that input's output it read. A rerun of an input
+    /// with the same fingerprint (`--force`, or changed stage code) that writes different
+    /// bytes makes this stage stale; one that writes the same bytes does not.
+    #[serde(default)]
+    pub input_digests: BTreeMap<String, String>,
+    /// BLAKE3 of the committed version's files (relative paths and bytes, in path order).
+    #[serde(default)]
+    pub content_digest: Option<String>,
     /// Table name → row count.
     pub tables: BTreeMap<String, u64>,
     /// Other files of the output (checkpoints, reports), relative to the version folder.
@@ -144,7 +152,8 @@ impl Workspace {
         Ok(out)
     }
 
-    /// Every committed table: (output, table name, folder).
+    /// Every committed table: (output, table name, folder), the core tables of the manifest
+    /// and the stage tables among its files.
     pub fn committed_tables(&self) -> Result<Vec<(String, String, PathBuf)>, IoError> {
         let mut out = Vec::new();
         for (name, m) in self.outputs()? {
@@ -154,6 +163,23 @@ impl Workspace {
                     table.clone(),
                     self.table_dir(&name, &m, table),
                 ));
+            }
+            // Stage tables (`objects`, `matches`, `executions`, `trials`): top-level folders of
+            // Parquet parts that the manifest lists among its files.
+            let mut stage_tables = std::collections::BTreeSet::new();
+            for f in &m.files {
+                if let Some((dir, file)) = f.split_once('/')
+                    && !file.contains('/')
+                    && file.starts_with("part-")
+                    && file.ends_with(".parquet")
+                    && !m.tables.contains_key(dir)
+                {
+                    stage_tables.insert(dir.to_owned());
+                }
+            }
+            for table in stage_tables {
+                let dir = self.output_dir(&name).join(&m.version).join(&table);
+                out.push((name.clone(), table, dir));
             }
         }
         Ok(out)

@@ -9,7 +9,7 @@ use grasp_schema::Table;
 #[derive(Debug, clap::Args)]
 pub struct SchemaArgs {
     /// Only this table (scenes, grasps, predictions, metrics, runs, splits, or a stage table:
-    /// objects, executions, matches).
+    /// objects, executions, trials, matches).
     pub table: Option<String>,
     /// Write every generated file (`<table>.json`, `README.md`, `pipeline.schema.json`) into DIR.
     #[arg(long, value_name = "DIR", conflicts_with = "check")]
@@ -32,6 +32,11 @@ pub fn stage_tables() -> Vec<grasp_schema::StageTable> {
             "One row per executed prediction of an `execute` stage: the predicted rectangle run \
              as a gripper trial on its (regenerated) simulated scene, with the physical outcome.",
             grasp_trials::execute_schema(),
+        ),
+        (
+            grasp_search::TRIALS_TABLE,
+            grasp_search::TRIALS_DOC,
+            grasp_search::trials_schema(),
         ),
         (
             grasp_eval::MATCHES,

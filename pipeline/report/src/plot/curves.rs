@@ -16,12 +16,17 @@ pub struct CurveSeries {
     pub marker: usize,
     /// `(epoch, value)`, by epoch.
     pub points: Vec<(f64, f64)>,
+    /// Join the points with a line (false: markers only, a scatter).
+    pub line: bool,
 }
 
 /// One metric.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CurvePanel {
     pub title: String,
+    /// The x axis: `epoch` and `trial` are whole numbers (ticks at integers, ±0.5 margins);
+    /// anything else is continuous.
+    pub x_label: String,
     /// Axis label with the unit.
     pub y_label: String,
     pub series: Vec<CurveSeries>,
@@ -70,10 +75,13 @@ fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, p: &CurvePanel)
     let (y0, y1) = ys.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
         (a.min(v), b.max(v))
     });
-    let (x0, x1) = if x0.is_finite() {
+    let whole = matches!(p.x_label.as_str(), "epoch" | "trial");
+    let (x0, x1) = if !x0.is_finite() {
+        (0.0, 1.0)
+    } else if whole {
         (x0 - 0.5, x1 + 0.5)
     } else {
-        (0.0, 1.0)
+        padded(x0, x1)
     };
     let (y0, y1) = padded(y0, y1);
     let mut chart = ChartBuilder::on(area)
@@ -85,10 +93,19 @@ fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, p: &CurvePanel)
         .map_err(de)?;
     chart
         .configure_mesh()
-        .x_desc("epoch")
+        .x_desc(p.x_label.clone())
         .y_desc(p.y_label.clone())
         .x_label_formatter(&|v| {
-            if (v - v.round()).abs() < 1e-6 {
+            if !whole {
+                let span = x1 - x0;
+                if span >= 20.0 {
+                    format!("{v:.0}")
+                } else if span >= 2.0 {
+                    format!("{v:.1}")
+                } else {
+                    format!("{v:.2}")
+                }
+            } else if (v - v.round()).abs() < 1e-6 {
                 format!("{v:.0}")
             } else {
                 String::new()
@@ -128,8 +145,9 @@ fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, p: &CurvePanel)
     }
     for s in &p.series {
         let c = PALETTE[s.colour % PALETTE.len()];
+        let joined = if s.line { s.points.clone() } else { Vec::new() };
         chart
-            .draw_series(LineSeries::new(s.points.clone(), c.stroke_width(2)))
+            .draw_series(LineSeries::new(joined, c.stroke_width(2)))
             .map_err(de)?
             .label(s.label.clone())
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 22, y)], c.stroke_width(3)));
