@@ -789,11 +789,11 @@ LIMIT {n}"
                     .filter(|&i| &s_study[i] == study && &s_param[i] == param)
                     .filter_map(|i| Some((s_value[i]?, s_obj[i]?)))
                     .collect();
-                // Log-scale parameters (positive, over two decades) are shown as log10.
+                // Log-scale parameters (positive, over a decade or more) are shown as log10.
                 let (lo, hi) = points.iter().fold((f64::INFINITY, 0.0f64), |(a, b), p| {
                     (a.min(p.0), b.max(p.0))
                 });
-                let log = lo > 0.0 && hi / lo >= 100.0;
+                let log = lo > 0.0 && hi / lo >= 10.0;
                 if log {
                     for p in &mut points {
                         p.0 = p.0.log10();
@@ -857,11 +857,7 @@ LIMIT {n}"
     /// rectangle accuracy (`sql/closed_loop_summary.sql`), and the per-scene table.
     async fn closed_loop_section(&mut self) -> Result<Section, StageError> {
         let mut blocks = Vec::new();
-        if !self.has(&queries::CLOSED_LOOP_SUMMARY) {
-            blocks.push(Block::Note(
-                "The inputs have executions but no matches table: add the evaluate stage of the same predictions to this report's inputs to relate physical success to the rectangle metric.".into(),
-            ));
-        } else {
+        if self.has(&queries::CLOSED_LOOP_SUMMARY) {
             let f = self.query(queries::CLOSED_LOOP_SUMMARY.sql).await?;
             // Short bar labels (the table below has the whole group).
             let labels: Vec<String> = Group::of_rows(&f)
@@ -910,6 +906,10 @@ LIMIT {n}"
                 html: html::table(&per_scene, self.params.table_rows),
                 sql: vec![shown(&queries::CLOSED_LOOP)],
             });
+        } else {
+            blocks.push(Block::Note(
+                "The inputs have executions but no matches table: add the evaluate stage of the same predictions to this report's inputs to relate physical success to the rectangle metric.".into(),
+            ));
         }
         Ok(Section {
             id: "closed-loop",

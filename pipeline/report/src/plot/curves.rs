@@ -66,6 +66,23 @@ fn padded(lo: f64, hi: f64) -> (f64, f64) {
     }
 }
 
+/// A tick label with as many digits as the axis span needs (scientific below 0.02).
+fn tick(v: f64, span: f64) -> String {
+    if span >= 20.0 {
+        format!("{v:.0}")
+    } else if span >= 2.0 {
+        format!("{v:.1}")
+    } else if span >= 0.2 {
+        format!("{v:.2}")
+    } else if span >= 0.02 {
+        format!("{v:.3}")
+    } else if v == 0.0 {
+        "0".into()
+    } else {
+        format!("{v:.2e}")
+    }
+}
+
 fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, p: &CurvePanel) -> DrawResult {
     let xs = p.series.iter().flat_map(|s| s.points.iter().map(|q| q.0));
     let ys = p.series.iter().flat_map(|s| s.points.iter().map(|q| q.1));
@@ -97,32 +114,14 @@ fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, p: &CurvePanel)
         .y_desc(p.y_label.clone())
         .x_label_formatter(&|v| {
             if !whole {
-                let span = x1 - x0;
-                if span >= 20.0 {
-                    format!("{v:.0}")
-                } else if span >= 2.0 {
-                    format!("{v:.1}")
-                } else {
-                    format!("{v:.2}")
-                }
+                tick(*v, x1 - x0)
             } else if (v - v.round()).abs() < 1e-6 {
                 format!("{v:.0}")
             } else {
                 String::new()
             }
         })
-        .y_label_formatter(&|v| {
-            let span = y1 - y0;
-            if span >= 20.0 {
-                format!("{v:.0}")
-            } else if span >= 2.0 {
-                format!("{v:.1}")
-            } else if span >= 0.2 {
-                format!("{v:.2}")
-            } else {
-                format!("{v:.3}")
-            }
-        })
+        .y_label_formatter(&|v| tick(*v, y1 - y0))
         .label_style(font(12.0))
         .axis_desc_style(font(13.0))
         .light_line_style(TRANSPARENT)
