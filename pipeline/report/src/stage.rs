@@ -789,11 +789,14 @@ LIMIT {n}"
                     .filter(|&i| &s_study[i] == study && &s_param[i] == param)
                     .filter_map(|i| Some((s_value[i]?, s_obj[i]?)))
                     .collect();
-                // Log-scale parameters (positive, over a decade or more) are shown as log10.
+                // Log-scale parameters are shown as log10: positive, over a decade or more,
+                // and bunched at the low end on a linear axis (half the trials in its lowest
+                // tenth, as a log-uniform draw gives).
                 let (lo, hi) = points.iter().fold((f64::INFINITY, 0.0f64), |(a, b), p| {
                     (a.min(p.0), b.max(p.0))
                 });
-                let log = lo > 0.0 && hi / lo >= 10.0;
+                let low_end = points.iter().filter(|p| p.0 < lo + 0.1 * (hi - lo)).count();
+                let log = lo > 0.0 && hi / lo >= 10.0 && 2 * low_end >= points.len();
                 if log {
                     for p in &mut points {
                         p.0 = p.0.log10();

@@ -224,8 +224,68 @@ impl StageKind for FakeExecute {
     }
 }
 
+/// A stand-in for a search stage: a `trials` table of a 2-parameter study with complete, pruned
+/// and failed trials (objective = 1 − (log10 lr + 3.5)² − dropout).
+struct FakeSearch;
+
+impl StageKind for FakeSearch {
+    type Params = FakeTrainParams;
+    const KIND: &'static str = "fake_search";
+    fn describe(&self) -> &'static str {
+        "test: a trials table"
+    }
+    fn run(&self, p: &FakeTrainParams, ctx: &StageContext) -> Result<(), StageError> {
+        use grasp_search::{TrialParam, TrialRecord, TrialState};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(p.seed);
+        let rows: Vec<TrialRecord> = (0..12u32)
+            .map(|i| {
+                let lr: f64 = 10f64.powf(rng.random_range(-5.0..-2.0));
+                let dropout: f64 = rng.random_range(0.0..0.5);
+                let y = 1.0 - (lr.log10() + 3.5).powi(2) - dropout;
+                let state = match i % 6 {
+                    4 => TrialState::Pruned,
+                    5 if i == 5 => TrialState::Failed,
+                    _ => TrialState::Complete,
+                };
+                TrialRecord {
+                    study: "tune".into(),
+                    trial_id: i,
+                    state,
+                    params_json: format!(r#"{{"optimizer.lr":{lr},"dropout":{dropout}}}"#),
+                    params: vec![
+                        TrialParam {
+                            name: "dropout".into(),
+                            kind: "float".into(),
+                            value: dropout,
+                            label: format!("{dropout:.3}"),
+                        },
+                        TrialParam {
+                            name: "optimizer.lr".into(),
+                            kind: "float".into(),
+                            value: lr,
+                            label: format!("{lr:.2e}"),
+                        },
+                    ],
+                    intermediate: vec![y * 0.5, y],
+                    objective: (state == TrialState::Complete).then_some(y),
+                    direction: "maximize".into(),
+                    seconds: 1.0,
+                    seed: u64::from(i),
+                    sampler: "tpe".into(),
+                    error: (state == TrialState::Failed).then(|| "loss is NaN".into()),
+                }
+            })
+            .collect();
+        let dir = ctx.out_path("trials/x")?;
+        let dir = dir.parent().expect("folder");
+        grasp_search::write_trials(dir, &rows).map_err(|e| StageError::Other(Box::new(e)))?;
+        Ok(())
+    }
+}
+
 fn registry() -> Registry {
     let mut r = Registry::new();
+    r.register(FakeSearch);
     r.register(grasp_ingest::stage::IngestStage)
         .register(grasp_ingest::stage::SplitStage)
         .register(FakeTrain)
@@ -335,9 +395,10 @@ stages:
   train: {{ kind: fake_train, inputs: [jacquard, cornell, graspnet, splits], params: {{ seed: 3 }} }}
   evaluate: {{ kind: evaluate, inputs: [train, jacquard] }}
   execute: {{ kind: fake_execute, inputs: [train, jacquard] }}
+  tune: {{ kind: fake_search }}
   report:
     kind: report
-    inputs: [jacquard, cornell, graspnet, splits, train, evaluate, execute]
+    inputs: [jacquard, cornell, graspnet, splits, train, evaluate, execute, tune]
     params: {{ title: Report test, samples: 8, overlays: 8, tile_px: 192 }}
 ",
         d = data.display()
@@ -367,10 +428,13 @@ stages:
     assert_eq!(count("evaluation", "violin"), groups);
     assert_eq!(count("evaluation", "overlay"), 2, "{kinds:?}");
     assert_eq!(count("closed-loop", "closed-loop"), 1, "{kinds:?}");
+    assert_eq!(count("search", "search-history"), 1, "{kinds:?}");
+    assert_eq!(count("search", "search-importance"), 1, "{kinds:?}");
+    assert_eq!(count("search", "search-slices"), 1, "{kinds:?}");
     check_files(&report, &figs);
 
     let html = std::fs::read_to_string(report.join("index.html")).unwrap();
-    for id in ["data", "training", "evaluation", "closed-loop"] {
+    for id in ["data", "training", "evaluation", "closed-loop", "search"] {
         assert!(
             html.contains(&format!("<section id=\"{id}\">")),
             "no {id} section"
