@@ -48,7 +48,7 @@ stages:
     inputs: [objects]
     description: Mars scenes on the HiRISE DTM crop with rocks and a low sun.
     params:
-      scenes: 24
+      scenes: 48
       seed: 7
       physics: { gravity: mars }
       ground: { type: dem, path: ../../../shared/data/terrain/mars_hirise/examples/data/mars_dtm.npy, metres_per_px: 1.01, cell_m: 0.01, vertical_scale: 0.25 }
@@ -64,7 +64,7 @@ stages:
       head_hidden: 256
       freeze: backbone
       batch_size: 8
-      epochs: 3
+      epochs: 4
       split: { scheme: object_wise_5fold, fold: 1 }
       optimizer: { kind: adam, lr: 0.001 }
       seed: 7
@@ -82,7 +82,7 @@ stages:
     inputs: [sim, objects]
     description: Monte-Carlo grasp trials of the Robotiq 2F-85 (mapped to two pads) on every Mars scene, successes and failures kept.
     params:
-      sampling: { trials_per_scene: 12 }
+      sampling: { trials_per_scene: 16 }
       gripper: { urdf: ../../../shared/data/gripper/pick-place-robot/urdf/robotiq_2f_85.urdf }
       seed: 7
       record: { scenes: [0], trials: [0] }

@@ -2,13 +2,8 @@
 
 use std::collections::BTreeSet;
 use std::path::PathBuf;
-use std::sync::Arc;
 
 use arrow::record_batch::RecordBatch;
-use datafusion::datasource::file_format::parquet::ParquetFormat;
-use datafusion::datasource::listing::{
-    ListingOptions, ListingTable, ListingTableConfig, ListingTableUrl,
-};
 use datafusion::error::DataFusionError;
 use datafusion::prelude::SessionContext;
 use grasp_engine::InputOutput;
@@ -51,26 +46,18 @@ pub async fn register_parquet_dirs(
     name: &str,
     dirs: &[PathBuf],
 ) -> Result<(), DataFusionError> {
-    let urls = dirs
-        .iter()
-        .map(|d| {
-            let mut s = d.display().to_string();
-            if !s.ends_with('/') {
-                s.push('/');
-            }
-            ListingTableUrl::parse(s)
-        })
-        .collect::<Result<Vec<_>, _>>()?;
-    let options =
-        ListingOptions::new(Arc::new(ParquetFormat::default())).with_file_extension(".parquet");
-    let config = ListingTableConfig::new_with_multi_paths(urls).with_listing_options(options);
-    let config = match (Table::from_name(name), name == MATCHES) {
-        (Some(t), _) => config.with_schema(t.schema()),
-        (None, true) => config.with_schema(matches_schema()),
-        (None, false) => config.infer_schema(&ctx.state()).await?,
+    let schema = match (Table::from_name(name), name == MATCHES) {
+        (Some(t), _) => Some(t.schema()),
+        (None, true) => Some(matches_schema()),
+        (None, false) => None,
     };
-    ctx.register_table(name, Arc::new(ListingTable::try_new(config)?))?;
-    Ok(())
+    grasp_sql::register_parquet_dirs(
+        ctx,
+        datafusion::common::TableReference::bare(name),
+        dirs,
+        schema,
+    )
+    .await
 }
 
 /// A grasp session (UDFs registered) with every known table of the inputs registered under

@@ -48,12 +48,14 @@ fn listing_options() -> ListingOptions {
     ListingOptions::new(Arc::new(ParquetFormat::default())).with_file_extension(".parquet")
 }
 
-async fn register_listing(
+/// Registers `name` as one listing table over the Parquet parts of `dirs`, with `schema` when
+/// given (a grasp table's canonical schema), else the schema inferred from the files.
+pub async fn register_parquet_dirs(
     ctx: &SessionContext,
     name: datafusion::common::TableReference,
-    table: &str,
     dirs: &[std::path::PathBuf],
-) -> Result<(), SqlError> {
+    schema: Option<arrow::datatypes::SchemaRef>,
+) -> Result<(), DataFusionError> {
     let urls = dirs
         .iter()
         .map(|d| {
@@ -64,14 +66,24 @@ async fn register_listing(
             ListingTableUrl::parse(s)
         })
         .collect::<Result<Vec<_>, _>>()?;
-    let mut config =
+    let config =
         ListingTableConfig::new_with_multi_paths(urls).with_listing_options(listing_options());
-    config = match Table::from_name(table) {
-        Some(t) => config.with_schema(t.schema()),
+    let config = match schema {
+        Some(schema) => config.with_schema(schema),
         None => config.infer_schema(&ctx.state()).await?,
     };
     ctx.register_table(name, Arc::new(ListingTable::try_new(config)?))?;
     Ok(())
+}
+
+async fn register_listing(
+    ctx: &SessionContext,
+    name: datafusion::common::TableReference,
+    table: &str,
+    dirs: &[std::path::PathBuf],
+) -> Result<(), SqlError> {
+    let schema = Table::from_name(table).map(Table::schema);
+    Ok(register_parquet_dirs(ctx, name, dirs, schema).await?)
 }
 
 /// Registers every committed table of `workspace`: `<output>.<table>` for each stage output,
