@@ -392,6 +392,13 @@ pub struct ExecuteParams {
     /// Only predictions of this epoch (default: all).
     #[serde(default)]
     pub epoch: Option<u32>,
+    /// Only predictions of this checkpoint: `first`, `middle`, `last`, `best` (the names the
+    /// `train` stage writes), or `all` for every checkpoint. A `train` stage predicts each
+    /// scene once per checkpoint, so without this filter a scene would be grasped several
+    /// times. Default (`null`): `best` when the (subset- and epoch-filtered) predictions
+    /// have it, otherwise every checkpoint (e.g. a predictions table of one checkpoint only).
+    #[serde(default)]
+    pub checkpoint: Option<String>,
     /// Worker threads (default 0: all cores).
     #[serde(default)]
     pub threads: usize,
@@ -401,6 +408,28 @@ impl Default for ExecuteParams {
     fn default() -> Self {
         serde_json::from_str("{}").expect("every field has a default")
     }
+}
+
+/// The checkpoint that `execute` selects when none is named.
+pub const DEFAULT_CHECKPOINT: &str = "best";
+
+/// Keeps the predictions of checkpoint `wanted` (`Some("all")`: every one; `None`:
+/// [`DEFAULT_CHECKPOINT`] when present, otherwise every one). Returns them, in order, and a
+/// description of the choice for the log.
+pub fn select_checkpoint(
+    preds: Vec<PredictionRecord>,
+    wanted: Option<&str>,
+) -> (Vec<PredictionRecord>, String) {
+    let name = match wanted {
+        Some("all") => return (preds, "all (as asked)".into()),
+        Some(c) => c.to_owned(),
+        None if preds.iter().any(|r| r.checkpoint == DEFAULT_CHECKPOINT) => {
+            DEFAULT_CHECKPOINT.to_owned()
+        }
+        None => return (preds, format!("all (no `{DEFAULT_CHECKPOINT}` among them)")),
+    };
+    let kept = preds.into_iter().filter(|r| r.checkpoint == name).collect();
+    (kept, format!("`{name}`"))
 }
 
 /// Runs predicted rectangles as grasp trials (closed-loop evaluation).
@@ -451,6 +480,20 @@ impl StageKind for ExecuteStage {
             .into_iter()
             .filter(|r| p.subset.as_ref().is_none_or(|s| &r.subset == s))
             .filter(|r| p.epoch.is_none_or(|e| r.epoch == e))
+            .collect();
+        let (preds, chosen) = select_checkpoint(preds, p.checkpoint.as_deref());
+        ctx.info(format!(
+            "{} predictions of checkpoint {chosen}",
+            preds.len()
+        ));
+        if preds.is_empty() {
+            return Err(StageError::msg(format!(
+                "no prediction left after the filters (subset {:?}, epoch {:?}, checkpoint {chosen})",
+                p.subset, p.epoch
+            )));
+        }
+        let preds: Vec<PredictionRecord> = preds
+            .into_iter()
             .enumerate()
             .filter(|(k, _)| ctx.shard.is_none_or(|s| s.owns(*k)))
             .map(|(_, r)| r)
@@ -477,5 +520,55 @@ impl StageKind for ExecuteStage {
             100.0 * ok as f64 / run.max(1) as f64
         ));
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn pred(scene: &str, epoch: u32, checkpoint: &str) -> PredictionRecord {
+        PredictionRecord {
+            run_id: "r".into(),
+            phase: "p".into(),
+            epoch,
+            checkpoint: checkpoint.into(),
+            subset: "val".into(),
+            scene_id: scene.into(),
+            x_px: 1.0,
+            y_px: 2.0,
+            width_px: 3.0,
+            jaw_px: 4.0,
+            theta_rad: 0.0,
+            score: None,
+        }
+    }
+
+    fn train_like() -> Vec<PredictionRecord> {
+        let mut v = Vec::new();
+        for s in ["a", "b"] {
+            v.push(pred(s, 0, "first"));
+            v.push(pred(s, 1, "middle"));
+            v.push(pred(s, 2, "best"));
+            v.push(pred(s, 2, "last"));
+        }
+        v
+    }
+
+    #[test]
+    fn the_default_executes_the_best_checkpoint_once_per_scene() {
+        let (kept, _) = select_checkpoint(train_like(), None);
+        let scenes: Vec<&str> = kept.iter().map(|r| r.scene_id.as_str()).collect();
+        assert_eq!(scenes, ["a", "b"]);
+        assert!(kept.iter().all(|r| r.checkpoint == "best"));
+        let (kept, _) = select_checkpoint(train_like(), Some("last"));
+        assert_eq!(kept.len(), 2);
+        assert!(kept.iter().all(|r| r.checkpoint == "last"));
+        assert_eq!(select_checkpoint(train_like(), Some("all")).0.len(), 8);
+        assert!(select_checkpoint(train_like(), Some("nope")).0.is_empty());
+        // Without a `best` checkpoint the default keeps every prediction.
+        let one = vec![pred("a", 0, "c"), pred("b", 0, "c")];
+        assert_eq!(select_checkpoint(one, None).0.len(), 2);
+        assert_eq!(ExecuteParams::default().checkpoint, None);
     }
 }
