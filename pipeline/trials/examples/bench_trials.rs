@@ -1,13 +1,24 @@
 //! Prints the trial throughput figures; the last line is `trials: <value> per s` (one core,
 //! per CPU-second when the platform reports it).
 //!
-//! `cargo run --release -p grasp-trials --example bench_trials -- [scenes] [trials_per_scene]`
+//! `cargo run --release -p grasp-trials --example bench_trials -- [scenes] [trials_per_scene]
+//! [--exact]` (`--exact`: every step simulated, no free-air fast-forward, no skipped lift)
 
 fn main() {
-    let mut args = std::env::args().skip(1);
+    let exact = std::env::args().any(|a| a == "--exact");
+    let protocol = if exact {
+        grasp_trials::trial::Protocol {
+            free_air_margin_m: None,
+            skip_lift_when_empty: false,
+            ..grasp_trials::trial::Protocol::default()
+        }
+    } else {
+        grasp_trials::trial::Protocol::default()
+    };
+    let mut args = std::env::args().skip(1).filter(|a| a != "--exact");
     let scenes: usize = args.next().and_then(|a| a.parse().ok()).unwrap_or(10);
     let per: u32 = args.next().and_then(|a| a.parse().ok()).unwrap_or(10);
-    let b = match grasp_trials::bench::bench_trials(scenes, per) {
+    let b = match grasp_trials::bench::bench_trials_with(scenes, per, &protocol) {
         Ok(b) => b,
         Err(e) => {
             eprintln!("error: {e}");
@@ -17,6 +28,10 @@ fn main() {
     println!("trials timed: {} ({scenes} scenes × {per})", b.trials);
     println!("success rate: {:.3}", b.success_rate);
     println!("steps per trial: {:.1}", b.steps_per_trial);
+    println!(
+        "simulated steps per trial: {:.1}",
+        b.simulated_steps_per_trial
+    );
     println!("physics steps per s (one core): {:.0}", b.steps_per_s);
     println!("one core: {:.2} trials/s wall", b.one_core_per_s);
     if let Some(c) = b.one_core_per_cpu_s {

@@ -42,9 +42,12 @@ pub struct TrialsBench {
     pub trials: usize,
     /// Random-trial success rate over the one-core run.
     pub success_rate: f64,
-    /// Mean physics steps per trial.
+    /// Mean physics steps per trial (the protocol's count, as the reference counts them).
     pub steps_per_trial: f64,
-    /// Physics steps per second on one core.
+    /// Mean physics steps per trial actually simulated (less the free-air fast-forward and
+    /// skipped lifts, see [`Protocol::free_air_margin_m`]).
+    pub simulated_steps_per_trial: f64,
+    /// Simulated physics steps per second on one core.
     pub steps_per_s: f64,
 }
 
@@ -76,18 +79,18 @@ fn scenes(n: usize) -> Result<Vec<(SimScene, TrialWorld)>, BenchError> {
         .collect()
 }
 
-/// One random trial on a prepared scene: (success, steps).
-fn one(scene: &SimScene, tw: &TrialWorld, t: u32) -> (bool, u32) {
+/// One random trial on a prepared scene: (success, protocol steps, simulated steps).
+fn one(scene: &SimScene, tw: &TrialWorld, t: u32, protocol: &Protocol) -> (bool, u32, u32) {
     let sampling = Sampling::default();
     let bbox = mask_bbox(&scene.frame, 1).expect("the bench tube is visible");
     let mut rng = ChaCha8Rng::seed_from_u64(trial_seed(5, &scene.scene_id, t));
     let g = sample_grasp(&sampling, bbox, &mut rng);
     match image_to_world(&g, &scene.camera, &scene.frame.depth_m) {
         Ok((cmd, _)) => {
-            let o = tw.run(&cmd, &Protocol::default());
-            (o.success, o.steps)
+            let o = tw.run(&cmd, protocol);
+            (o.success, o.steps, o.simulated_steps)
         }
-        Err(_) => (false, 0),
+        Err(_) => (false, 0, 0),
     }
 }
 
@@ -95,6 +98,15 @@ fn one(scene: &SimScene, tw: &TrialWorld, t: u32) -> (bool, u32) {
 /// reference tube and camera, 480-step settle), first in one thread, then on all threads of
 /// the current rayon pool.
 pub fn bench_trials(scenes_n: usize, trials_per_scene: u32) -> Result<TrialsBench, BenchError> {
+    bench_trials_with(scenes_n, trials_per_scene, &Protocol::default())
+}
+
+/// [`bench_trials`] with another protocol (e.g. without the free-air fast-forward).
+pub fn bench_trials_with(
+    scenes_n: usize,
+    trials_per_scene: u32,
+    protocol: &Protocol,
+) -> Result<TrialsBench, BenchError> {
     let prepared = scenes(scenes_n.max(1))?;
     let work: Vec<(usize, u32)> = (0..prepared.len())
         .flat_map(|s| (0..trials_per_scene).map(move |t| (s, t)))
@@ -104,23 +116,24 @@ pub fn bench_trials(scenes_n: usize, trials_per_scene: u32) -> Result<TrialsBenc
         .into_par_iter()
         .for_each(|k| {
             let (s, tw) = &prepared[k % prepared.len()];
-            std::hint::black_box(one(s, tw, 10_000));
+            std::hint::black_box(one(s, tw, 10_000, protocol));
         });
     let t0 = Instant::now();
     let cpu0 = thread_cpu_s();
-    let (mut ok, mut steps) = (0usize, 0u64);
+    let (mut ok, mut steps, mut simulated) = (0usize, 0u64, 0u64);
     for &(s, t) in &work {
         let (scene, tw) = &prepared[s];
-        let (good, n) = one(scene, tw, t);
+        let (good, n, m) = one(scene, tw, t, protocol);
         ok += usize::from(good);
         steps += u64::from(n);
+        simulated += u64::from(m);
     }
     let wall = t0.elapsed().as_secs_f64();
     let cpu = cpu0.zip(thread_cpu_s()).map(|(a, b)| (b - a).max(1e-9));
     let t1 = Instant::now();
     work.par_iter().for_each(|&(s, t)| {
         let (scene, tw) = &prepared[s];
-        std::hint::black_box(one(scene, tw, t));
+        std::hint::black_box(one(scene, tw, t, protocol));
     });
     let all = t1.elapsed().as_secs_f64();
     let n = work.len() as f64;
@@ -132,6 +145,7 @@ pub fn bench_trials(scenes_n: usize, trials_per_scene: u32) -> Result<TrialsBenc
         trials: work.len(),
         success_rate: ok as f64 / n,
         steps_per_trial: steps as f64 / n,
-        steps_per_s: steps as f64 / wall,
+        simulated_steps_per_trial: simulated as f64 / n,
+        steps_per_s: simulated as f64 / wall,
     })
 }

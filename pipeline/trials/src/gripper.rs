@@ -640,6 +640,63 @@ impl GripperBodies {
         })
     }
 
+    /// How far the gripper, at its current pose, can move straight down (world −z) before any
+    /// of its colliders comes within `margin_m` of a collider outside the gripper: a shape
+    /// cast of the palm and both pads through the world's broad phase. `max_m` when nothing
+    /// is in reach, 0 when something already is within the margin. Read after
+    /// [`GripperBodies::teleport`] (it reads the bodies' poses, not the colliders', which
+    /// the next step updates).
+    pub fn free_travel_down_m(&self, world: &PhysicsWorld, max_m: f32, margin_m: f32) -> f32 {
+        use rapier3d::parry::query::ShapeCastOptions;
+        use rapier3d::pipeline::QueryFilter;
+        let filter = QueryFilter {
+            groups: Some(groups()),
+            ..QueryFilter::default()
+        };
+        let options = ShapeCastOptions {
+            max_time_of_impact: max_m,
+            target_distance: margin_m,
+            stop_at_penetration: true,
+            compute_impact_geometry_on_penetration: false,
+        };
+        let qp = world.query_pipeline_with_filter(filter);
+        let mut travel = max_m;
+        for (c, b) in [
+            (self.palm_collider, self.palm),
+            (self.finger_colliders[0], self.fingers[0]),
+            (self.finger_colliders[1], self.fingers[1]),
+        ] {
+            let (Some(col), Some(body)) = (world.colliders.get(c), world.bodies.get(b)) else {
+                return 0.0;
+            };
+            let local = col
+                .position_wrt_parent()
+                .copied()
+                .unwrap_or(rapier3d::math::Pose::IDENTITY);
+            let pose = *body.position() * local;
+            if let Some((_, hit)) = qp.cast_shape(&pose, -Vec3::Z, col.shape(), options) {
+                travel = travel.min(hit.time_of_impact);
+            }
+        }
+        travel.max(0.0)
+    }
+
+    /// Whether any part of the gripper touches `body`.
+    pub fn touches_body(
+        &self,
+        world: &PhysicsWorld,
+        body: RigidBodyHandle,
+        tolerance_m: f32,
+    ) -> bool {
+        [
+            self.palm_collider,
+            self.finger_colliders[0],
+            self.finger_colliders[1],
+        ]
+        .into_iter()
+        .any(|c| Self::touches(world, c, Some(body), tolerance_m))
+    }
+
     /// Whether any part of the gripper touches anything.
     pub fn any_contact(&self, world: &PhysicsWorld, tolerance_m: f32) -> bool {
         [

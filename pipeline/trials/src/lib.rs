@@ -10,7 +10,12 @@
 //!   two-pad URDF such as the reference's `anchors/gripper.urdf`, whose dimensions are the
 //!   built-in default ([`gripper::GripperGeometry::reference`]).
 //! - [`trial`]: one attempt with the reference's phases and constants ([`trial::Protocol`]);
-//!   every trial restores the same settled snapshot ([`trial::TrialWorld`]).
+//!   every trial restores the same settled snapshot ([`trial::TrialWorld`]). Two shortcuts,
+//!   on by default and off in debug recordings: the free-air fast-forward (a downward shape
+//!   cast skips the pre-steps and the descent until 5 mm before anything, only when the
+//!   scene is at rest; `Protocol::free_air_margin_m`) and the skipped lift when the pads shut
+//!   on nothing (`Protocol::skip_lift_when_empty`). Both count the skipped steps in `steps`
+//!   as the reference does; `TrialOutcome::simulated_steps` has the steps really taken.
 //! - [`label`]: the reference's Monte-Carlo sampling (w, pixel ~ N(bbox centre, σ), θ) and
 //!   the `grasps` rows (`label_source = "sim_trial"`, with the `trial` details).
 //! - [`catalog`]: scenes are **regenerated** from the `simulate` stage's params and index
@@ -42,8 +47,12 @@
 //!   execute:
 //!     kind: execute
 //!     inputs: [simulate, train]        # train's predictions table
-//!     params: { subset: test }
+//!     params: { subset: test }       # checkpoint: best (default when present), last, all…
 //! ```
+//!
+//! `execute` runs one prediction per scene by default: a `train` stage predicts every scene
+//! at each checkpoint (`first`, `middle`, `last`, `best`), and `ExecuteParams::checkpoint`
+//! keeps `best` unless another checkpoint (or `all`) is named.
 //!
 //! Determinism: trial t of scene s draws from `(seed, scene_id, t)` alone and every trial
 //! starts from the same restored state, so the tables are byte-identical whatever the thread

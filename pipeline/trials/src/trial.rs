@@ -72,6 +72,27 @@ pub struct Protocol {
     /// soft contacts scale with the body's mass: a / ω²). `null` keeps the world's.
     #[serde(default = "d_contact_hz")]
     pub contact_natural_frequency_hz: Option<f64>,
+    /// Free-air fast-forward (default 0.005 m; `null` simulates every step). The pre-steps
+    /// and the descent move the gripper through free air: nothing touches it, and it touches
+    /// nothing. A downward shape cast of the palm and pads finds how far the gripper can
+    /// descend before it comes within this margin of anything; the pre-steps and the descent
+    /// steps up to one step before that point are not simulated, the gripper is placed where
+    /// the reference's motion puts it (fingers at the opening, moving down at the descent
+    /// speed) and the descent goes on step by step from there, so the contact test (and the
+    /// z-limit) still decide where it stops. The skipped steps count in `steps` and
+    /// `descend_steps` as if taken. Honest only if the scene is at rest, so the
+    /// fast-forward is used only when every object's speed over the skipped time would move
+    /// it less than 0.5 mm (the settled snapshot; otherwise every step is simulated).
+    #[serde(default = "d_free_air")]
+    pub free_air_margin_m: Option<f64>,
+    /// End the trial after the close when it closed on nothing (default true): both fingers
+    /// shut (opening under 1 mm), and no part of the gripper touches the object or the
+    /// object lies wholly below the fingertips (the pads came down on top of it). Rising
+    /// closed pads cannot raise an object they do not touch or that lies under them, nor put
+    /// it between them, so the outcome (failure) is decided; the lift and hold steps are counted in
+    /// `steps` but not simulated, and `lifted_height_m` is the object's rise at that point.
+    #[serde(default = "d_true")]
+    pub skip_lift_when_empty: bool,
 }
 
 /// See [`Protocol::solver_mode`].
@@ -127,6 +148,13 @@ fn d_tol() -> f64 {
 #[allow(clippy::unnecessary_wraps)] // A serde default for an optional field.
 fn d_contact_hz() -> Option<f64> {
     Some(240.0)
+}
+#[allow(clippy::unnecessary_wraps)] // A serde default for an optional field.
+fn d_free_air() -> Option<f64> {
+    Some(0.005)
+}
+fn d_true() -> bool {
+    true
 }
 fn d_amp() -> f64 {
     0.01
@@ -192,6 +220,9 @@ pub struct TrialOutcome {
     pub steps: u32,
     /// Fingertip height above the ground when the descent stopped, m.
     pub stop_tip_height_m: f64,
+    /// Physics steps actually simulated (`steps` less the free-air fast-forward and a
+    /// skipped lift, see [`Protocol::free_air_margin_m`]).
+    pub simulated_steps: u32,
 }
 
 /// Called after every step with the world and the gripper (debug recording).
@@ -244,7 +275,9 @@ impl TrialWorld {
         self.run_with(cmd, protocol, None)
     }
 
-    /// [`TrialWorld::run`] with a hook called after every step.
+    /// [`TrialWorld::run`] with a hook called after every step. With a hook (a debug
+    /// recording) every step is simulated: the free-air fast-forward and the skipped lift
+    /// are off, so the frames show the whole attempt.
     pub fn run_with(
         &self,
         cmd: &GraspCommand,
@@ -253,7 +286,12 @@ impl TrialWorld {
     ) -> TrialOutcome {
         let mut world = self.snapshot.restore();
         let g = self.gripper;
-        let pr = protocol;
+        let full = Protocol {
+            free_air_margin_m: None,
+            skip_lift_when_empty: false,
+            ..*protocol
+        };
+        let pr = if hook.is_some() { &full } else { protocol };
         let n = world.spec.solver_iterations as usize;
         let ip = &mut world.physics.integration_parameters;
         match pr.solver_mode {
@@ -278,26 +316,55 @@ impl TrialWorld {
         let at = |z: f64| Vec3::new(cmd.x_m as f32, cmd.y_m as f32, z as f32);
         g.teleport(&mut world.physics, at(zb), yaw, w);
         let mut steps = 0u32;
-        let step = |world: &mut SimWorld, steps: &mut u32, hook: &mut Option<StepHook<'_>>| {
+        let mut simulated = 0u32;
+        let step = |world: &mut SimWorld,
+                    steps: &mut u32,
+                    simulated: &mut u32,
+                    hook: &mut Option<StepHook<'_>>| {
             world.step();
             *steps += 1;
+            *simulated += 1;
             if let Some(h) = hook.as_mut() {
                 h(world, &g, *steps);
             }
         };
-        for _ in 0..pr.pre_steps {
+        let dz = pr.descend_speed_mps * f64::from(dt);
+        let max_desc = pr.descend_max_steps(f64::from(dt));
+        let mut descend_steps = 0;
+        let mut pre_left = pr.pre_steps;
+        if let Some(margin) = pr.free_air_margin_m {
+            let skip = free_air_steps(&world, &g, pr, dz, max_desc, margin, f64::from(dt));
+            if let Some(n) = skip {
+                // The state the reference's motion reaches after the pre-steps and `n`
+                // descent steps: the palm `n·dz` lower, the fingers at the opening moving
+                // down with it; the rest of the world as it was (at rest).
+                zb -= f64::from(n) * dz;
+                g.teleport(&mut world.physics, at(zb), yaw, w);
+                let v = Vec3::new(0.0, 0.0, -(pr.descend_speed_mps as f32));
+                for f in g.fingers {
+                    if let Some(b) = world.physics.bodies.get_mut(f) {
+                        b.set_linvel(v, true);
+                    }
+                }
+                steps += pr.pre_steps + n;
+                descend_steps += n;
+                pre_left = 0;
+                if let Some(h) = hook.as_mut() {
+                    h(&world, &g, steps);
+                }
+            }
+        }
+        for _ in 0..pre_left {
             g.move_palm(&mut world.physics, at(zb), yaw);
             g.drive_fingers(&mut world.physics, w / 2.0);
-            step(&mut world, &mut steps, &mut hook);
+            step(&mut world, &mut steps, &mut simulated, &mut hook);
         }
         let tol = pr.contact_tolerance_m as f32;
-        let dz = pr.descend_speed_mps * f64::from(dt);
-        let mut descend_steps = 0;
-        for _ in 0..pr.descend_max_steps(f64::from(dt)) {
+        while descend_steps < max_desc {
             zb -= dz;
             g.move_palm(&mut world.physics, at(zb), yaw);
             g.drive_fingers(&mut world.physics, w / 2.0);
-            step(&mut world, &mut steps, &mut hook);
+            step(&mut world, &mut steps, &mut simulated, &mut hook);
             descend_steps += 1;
             if g.any_contact(&world.physics, tol) {
                 break;
@@ -311,26 +378,36 @@ impl TrialWorld {
         for _ in 0..pr.close_steps {
             g.move_palm(&mut world.physics, at(zb), yaw);
             g.drive_fingers(&mut world.physics, 0.0);
-            step(&mut world, &mut steps, &mut hook);
+            step(&mut world, &mut steps, &mut simulated, &mut hook);
         }
-        let dl = pr.lift_speed_mps * f64::from(dt);
-        for _ in 0..pr.lift_steps {
-            zb += dl;
-            g.move_palm(&mut world.physics, at(zb), yaw);
-            g.drive_fingers(&mut world.physics, 0.0);
-            step(&mut world, &mut steps, &mut hook);
-        }
-        let (c, s) = (f64::from(yaw.cos()), f64::from(yaw.sin()));
-        for k in 0..pr.hold_steps {
-            let mut p = at(zb);
-            if let Some(sh) = pr.shake {
-                let t = f64::from(k + 1) * f64::from(dt);
-                let off = sh.amplitude_m * (std::f64::consts::TAU * sh.frequency_hz * t).sin();
-                p += Vec3::new((off * c) as f32, (off * s) as f32, 0.0);
+        // Shut on nothing, and the object either untouched or wholly below the fingertips
+        // (the pads came down on top of it): rising closed pads cannot carry it.
+        let empty = pr.skip_lift_when_empty
+            && g.opening_m(&world.physics) < EMPTY_OPENING_M
+            && (!g.touches_body(&world.physics, self.object, tol)
+                || body_top_z(&world, self.object) <= (zb - tip) as f32 + EMPTY_OPENING_M);
+        if empty {
+            steps += pr.lift_steps + pr.hold_steps;
+        } else {
+            let dl = pr.lift_speed_mps * f64::from(dt);
+            for _ in 0..pr.lift_steps {
+                zb += dl;
+                g.move_palm(&mut world.physics, at(zb), yaw);
+                g.drive_fingers(&mut world.physics, 0.0);
+                step(&mut world, &mut steps, &mut simulated, &mut hook);
             }
-            g.move_palm(&mut world.physics, p, yaw);
-            g.drive_fingers(&mut world.physics, 0.0);
-            step(&mut world, &mut steps, &mut hook);
+            let (c, s) = (f64::from(yaw.cos()), f64::from(yaw.sin()));
+            for k in 0..pr.hold_steps {
+                let mut p = at(zb);
+                if let Some(sh) = pr.shake {
+                    let t = f64::from(k + 1) * f64::from(dt);
+                    let off = sh.amplitude_m * (std::f64::consts::TAU * sh.frequency_hz * t).sin();
+                    p += Vec3::new((off * c) as f32, (off * s) as f32, 0.0);
+                }
+                g.move_palm(&mut world.physics, p, yaw);
+                g.drive_fingers(&mut world.physics, 0.0);
+                step(&mut world, &mut steps, &mut simulated, &mut hook);
+            }
         }
         let z = f64::from(world.physics.bodies[self.object].center_of_mass().z);
         let lifted_height_m = z - self.object_z0_m;
@@ -356,8 +433,62 @@ impl TrialWorld {
             descend_steps,
             steps,
             stop_tip_height_m,
+            simulated_steps: simulated,
         }
     }
+}
+
+/// Below this opening the fingers are shut on nothing (see [`Protocol::skip_lift_when_empty`]).
+const EMPTY_OPENING_M: f32 = 0.001;
+
+/// Highest point of a body's colliders (their bounding boxes), m.
+fn body_top_z(world: &SimWorld, body: RigidBodyHandle) -> f32 {
+    world.physics.bodies[body]
+        .colliders()
+        .iter()
+        .filter_map(|c| world.physics.colliders.get(*c))
+        .map(|c| c.compute_aabb().maxs.z)
+        .fold(f32::NEG_INFINITY, f32::max)
+}
+
+/// The most an object at rest may drift over the fast-forwarded time, m.
+const FREE_AIR_MAX_DRIFT_M: f64 = 0.0005;
+
+/// Descent steps the free-air fast-forward skips (the pre-steps are skipped with them), or
+/// `None` to simulate every step: something is already within the margin, or an object is
+/// still moving (see [`Protocol::free_air_margin_m`]).
+fn free_air_steps(
+    world: &SimWorld,
+    g: &GripperBodies,
+    pr: &Protocol,
+    dz: f64,
+    max_desc: u32,
+    margin_m: f64,
+    dt: f64,
+) -> Option<u32> {
+    let reach = f64::from(max_desc) * dz;
+    let travel = f64::from(g.free_travel_down_m(&world.physics, reach as f32, margin_m as f32));
+    if travel <= 0.0 {
+        return None;
+    }
+    // Leave the last step before the margin is reached, and the descent's last step, to
+    // the simulation.
+    let n = ((travel / dz).floor() as u32)
+        .saturating_sub(1)
+        .min(max_desc.saturating_sub(1));
+    let t = f64::from(pr.pre_steps + n) * dt;
+    for o in &world.objects {
+        let rb = &world.physics.bodies[o.body];
+        if rb.is_sleeping() {
+            continue;
+        }
+        let r = f64::from((o.model.bbox_max_m - o.model.bbox_min_m).length()) / 2.0;
+        let speed = f64::from(rb.linvel().length()) + f64::from(rb.angvel().length()) * r;
+        if speed * t > FREE_AIR_MAX_DRIFT_M {
+            return None;
+        }
+    }
+    Some(n)
 }
 
 #[cfg(test)]

@@ -184,3 +184,46 @@ fn robotiq_random_trials_succeed_at_a_plausible_rate() {
     let rate = ok as f64 / n as f64;
     assert!((0.08..=0.6).contains(&rate), "success rate {rate}");
 }
+
+#[test]
+fn the_free_air_fast_forward_and_the_skipped_lift_keep_the_outcomes() {
+    // Same random trials with every step simulated and with the shortcuts (the defaults):
+    // same successes, the same descent (within a few steps: the first contact on the round
+    // tube depends on the pads' sub-millimetre sag), fewer simulated steps.
+    let exact = Protocol {
+        free_air_margin_m: None,
+        skip_lift_when_empty: false,
+        ..Protocol::default()
+    };
+    let sampling = Sampling {
+        trials_per_scene: 8,
+        ..Sampling::default()
+    };
+    let (mut simulated, mut counted) = (0u32, 0u32);
+    for i in [0, 10] {
+        let s = scene(i);
+        let tw = TrialWorld::new(
+            &s.snapshot,
+            GripperGeometry::reference(),
+            GripperDrive::default(),
+        );
+        let fast = label_scene(&s, &tw, &sampling, &Protocol::default(), 3, None);
+        let slow = label_scene(&s, &tw, &sampling, &exact, 3, None);
+        for (f, e) in fast.iter().zip(&slow) {
+            let (f, e) = (f.outcome, e.outcome);
+            assert_eq!(f.success, e.success, "fast {f:?}\nexact {e:?}");
+            assert_eq!(
+                f.steps.abs_diff(e.steps),
+                f.descend_steps.abs_diff(e.descend_steps)
+            );
+            assert!(
+                f.descend_steps.abs_diff(e.descend_steps) <= 5,
+                "{f:?} {e:?}"
+            );
+            assert_eq!(e.simulated_steps, e.steps);
+            simulated += f.simulated_steps;
+            counted += f.steps;
+        }
+    }
+    assert!(simulated < counted * 3 / 4, "{simulated} of {counted}");
+}
