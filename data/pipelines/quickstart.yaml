@@ -108,7 +108,7 @@ stages:
         optimizer.lr: { type: log_uniform, low: 1.0e-5, high: 1.0e-3 }
         dropout: { type: uniform, low: 0.0, high: 0.5 }
         optimizer.kind: { type: categorical, choices: [adam, sgd] }
-      objective: { metric: mean_iou, subset: val, direction: maximize, reduce: best }
+      objective: { metric: loss, subset: val, direction: minimize, reduce: best }
       sampler: { kind: tpe, n_startup_trials: 3 }
       pruner: { kind: median, n_startup_trials: 2, n_warmup_epochs: 0 }
       n_trials: 6
