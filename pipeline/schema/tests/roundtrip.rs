@@ -149,15 +149,22 @@ fn content_ids_are_stable_and_prefix_free() {
 }
 
 /// The committed `schemas/` folder must equal what the code generates. To update it, run
-/// `grasp schema --write schemas` (or this test with `GRASP_UPDATE_SCHEMAS=1`).
+/// `grasp schema --write schemas` (or this test with `GRASP_UPDATE_SCHEMAS=1` for the core
+/// tables' JSON files).
 #[test]
 fn committed_schema_files_match_the_code() {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../schemas");
-    let mut expected: Vec<(String, String)> = Table::ALL
+    let expected: Vec<(String, String)> = Table::ALL
         .iter()
         .map(|t| (format!("{}.json", t.name()), schema_json(*t)))
         .collect();
-    expected.push(("README.md".into(), readme_markdown()));
+    // README.md is the core tables' part followed by the stage tables of other crates (the
+    // CLI's `committed_schemas_are_up_to_date` checks the whole file): here, the core part.
+    let readme = std::fs::read_to_string(dir.join("README.md")).unwrap_or_default();
+    assert!(
+        readme.starts_with(&readme_markdown()),
+        "schemas/README.md is out of date: run `grasp schema --write schemas`"
+    );
     let update = std::env::var_os("GRASP_UPDATE_SCHEMAS").is_some();
     let mut stale = Vec::new();
     for (name, text) in expected {
