@@ -9,6 +9,7 @@
 
 mod atomic;
 mod read;
+pub mod stage_table;
 pub mod workspace;
 mod write;
 

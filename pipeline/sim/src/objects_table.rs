@@ -135,46 +135,17 @@ fn terr(path: &Path, e: impl std::fmt::Display) -> ObjectsTableError {
 
 /// Rows → a batch with the canonical schema.
 pub fn objects_batch(rows: &[ObjectRecord]) -> Result<RecordBatch, arrow::error::ArrowError> {
-    let schema = objects_schema();
-    let batch = serde_arrow::to_record_batch(schema.fields(), &rows)
-        .map_err(|e| arrow::error::ArrowError::ExternalError(Box::new(e)))?;
-    RecordBatch::try_new(schema, batch.columns().to_vec())
+    grasp_io::stage_table::rows_to_batch(objects_schema(), rows)
 }
 
 /// Writes `rows` as one Parquet file.
 pub fn write_objects(path: &Path, rows: &[ObjectRecord]) -> Result<(), ObjectsTableError> {
-    let batch = objects_batch(rows).map_err(|e| terr(path, e))?;
-    let file = std::fs::File::create(path).map_err(|e| terr(path, e))?;
-    let mut w = parquet::arrow::ArrowWriter::try_new(file, batch.schema(), None)
-        .map_err(|e| terr(path, e))?;
-    w.write(&batch).map_err(|e| terr(path, e))?;
-    w.close().map_err(|e| terr(path, e))?;
-    Ok(())
+    grasp_io::stage_table::write_rows(path, objects_schema(), rows).map_err(|e| terr(path, e))
 }
 
 /// Reads every Parquet file of an `objects` folder, in file-name order.
 pub fn read_objects(dir: &Path) -> Result<Vec<ObjectRecord>, ObjectsTableError> {
-    let mut files: Vec<_> = std::fs::read_dir(dir)
-        .map_err(|e| terr(dir, e))?
-        .flatten()
-        .map(|e| e.path())
-        .filter(|p| p.extension().is_some_and(|e| e == "parquet"))
-        .collect();
-    files.sort();
-    let mut out = Vec::new();
-    for p in files {
-        let file = std::fs::File::open(&p).map_err(|e| terr(&p, e))?;
-        let reader = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(file)
-            .and_then(parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::build)
-            .map_err(|e| terr(&p, e))?;
-        for batch in reader {
-            let batch = batch.map_err(|e| terr(&p, e))?;
-            let rows: Vec<ObjectRecord> =
-                serde_arrow::from_record_batch(&batch).map_err(|e| terr(&p, e))?;
-            out.extend(rows);
-        }
-    }
-    Ok(out)
+    grasp_io::stage_table::read_rows(dir).map_err(|e| terr(dir, e))
 }
 
 #[cfg(test)]

@@ -193,46 +193,17 @@ fn terr(path: &Path, e: impl std::fmt::Display) -> ExecuteError {
 
 /// Rows → a batch with the canonical schema.
 pub fn executions_batch(rows: &[ExecutionRecord]) -> Result<RecordBatch, arrow::error::ArrowError> {
-    let schema = execute_schema();
-    let batch = serde_arrow::to_record_batch(schema.fields(), &rows)
-        .map_err(|e| arrow::error::ArrowError::ExternalError(Box::new(e)))?;
-    RecordBatch::try_new(schema, batch.columns().to_vec())
+    grasp_io::stage_table::rows_to_batch(execute_schema(), rows)
 }
 
 /// Writes `rows` as one Parquet file.
 pub fn write_executions(path: &Path, rows: &[ExecutionRecord]) -> Result<(), ExecuteError> {
-    let batch = executions_batch(rows).map_err(|e| terr(path, e))?;
-    let file = std::fs::File::create(path).map_err(|e| terr(path, e))?;
-    let mut w = parquet::arrow::ArrowWriter::try_new(file, batch.schema(), None)
-        .map_err(|e| terr(path, e))?;
-    w.write(&batch).map_err(|e| terr(path, e))?;
-    w.close().map_err(|e| terr(path, e))?;
-    Ok(())
+    grasp_io::stage_table::write_rows(path, execute_schema(), rows).map_err(|e| terr(path, e))
 }
 
 /// Reads every Parquet file of an `executions` folder, in file-name order.
 pub fn read_executions(dir: &Path) -> Result<Vec<ExecutionRecord>, ExecuteError> {
-    let mut files: Vec<_> = std::fs::read_dir(dir)
-        .map_err(|e| terr(dir, e))?
-        .flatten()
-        .map(|e| e.path())
-        .filter(|p| p.extension().is_some_and(|e| e == "parquet"))
-        .collect();
-    files.sort();
-    let mut out = Vec::new();
-    for p in files {
-        let file = std::fs::File::open(&p).map_err(|e| terr(&p, e))?;
-        let reader = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(file)
-            .and_then(parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::build)
-            .map_err(|e| terr(&p, e))?;
-        for batch in reader {
-            let batch = batch.map_err(|e| terr(&p, e))?;
-            let rows: Vec<ExecutionRecord> =
-                serde_arrow::from_record_batch(&batch).map_err(|e| terr(&p, e))?;
-            out.extend(rows);
-        }
-    }
-    Ok(out)
+    grasp_io::stage_table::read_rows(dir).map_err(|e| terr(dir, e))
 }
 
 fn not_run(p: &PredictionRecord, why: String) -> ExecutionRecord {
