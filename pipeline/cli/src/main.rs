@@ -61,7 +61,30 @@ fn init_logging(quiet: bool) {
         .init();
 }
 
+/// mimalloc, told never to hand freed memory back to the kernel. A training step frees and
+/// reallocates gigabytes of activations; glibc's malloc maps every block over 32 MiB fresh
+/// from the kernel and unmaps it on free, and mimalloc's default purges after a second, so a
+/// third of a ResNet-50 step went to page faults and clearing new pages (ResNet-50, batch 32,
+/// 224 px, 2 cores: 1.48 images/s with glibc, 1.60 with mimalloc's defaults, 2.15 without
+/// purging). The cost: the process keeps its peak size until it exits (8.6 GiB against
+/// 7.5 GiB for that benchmark), which a batch command can afford.
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
+/// `mi_option_purge_delay` in mimalloc v3's `mi_option_e` (`mimalloc.h`); -1 = never purge.
+const MI_OPTION_PURGE_DELAY: i32 = 15;
+
+fn keep_freed_memory() {
+    #[allow(unsafe_code)]
+    // SAFETY: `mi_option_set` only stores a global option value; any thread may call it at any
+    // time, and the option's index is the one of the mimalloc version libmimalloc-sys builds.
+    unsafe {
+        libmimalloc_sys::mi_option_set(MI_OPTION_PURGE_DELAY, -1);
+    }
+}
+
 fn main() -> ExitCode {
+    keep_freed_memory();
     let cli = Cli::parse();
     init_logging(cli.quiet);
     let quiet = cli.quiet || !std::io::stderr().is_terminal();
@@ -96,4 +119,18 @@ fn main() -> ExitCode {
 pub(crate) fn sample_data_dir() -> PathBuf {
     std::env::var_os(env_vars::GRASP_SAMPLE_DATA)
         .map_or_else(|| PathBuf::from("../shared/data"), PathBuf::from)
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn the_purge_delay_option_is_the_one_set() {
+        #[allow(unsafe_code)]
+        // SAFETY: reads one of mimalloc's global options.
+        let get = || unsafe { libmimalloc_sys::mi_option_get(super::MI_OPTION_PURGE_DELAY) };
+        // mimalloc v3's default purge delay is 1000 ms (`options.c`): the index names it.
+        assert_eq!(get(), 1000);
+        super::keep_freed_memory();
+        assert_eq!(get(), -1);
+    }
 }

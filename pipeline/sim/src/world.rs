@@ -57,6 +57,12 @@ impl Gravity {
 pub struct Material {
     pub friction: f64,
     pub restitution: f64,
+    /// Rolling friction, m (default 0 here; 0.0005 for objects when `object` is not given,
+    /// the reference tube's `rollingFriction`): a torque against rolling of up to this times
+    /// the contact's normal force, times the other side's friction as Bullet combines it
+    /// (r₁·μ₂ + r₂·μ₁). Rapier has none; [`SimWorld::step`] applies it after each step.
+    #[serde(default)]
+    pub rolling_friction: f64,
 }
 
 /// Physics settings. Defaults are the reference system's protocol constants.
@@ -103,18 +109,21 @@ fn default_ground_material() -> Material {
     Material {
         friction: 0.8,
         restitution: 0.0,
+        rolling_friction: 0.0,
     }
 }
 fn default_object_material() -> Material {
     Material {
         friction: 0.8,
         restitution: 0.0,
+        rolling_friction: 0.0005,
     }
 }
 fn default_rock_material() -> Material {
     Material {
         friction: 0.9,
         restitution: 0.05,
+        rolling_friction: 0.0,
     }
 }
 
@@ -151,9 +160,13 @@ impl PhysicsSpec {
             ("object", self.object),
             ("rock", self.rock),
         ] {
-            if !(m.friction >= 0.0 && (0.0..=1.0).contains(&m.restitution)) {
+            if !(m.friction >= 0.0
+                && (0.0..=1.0).contains(&m.restitution)
+                && m.rolling_friction >= 0.0)
+            {
                 return Err(format!(
-                    "physics.{name}: friction must be ≥ 0 and restitution in [0, 1]"
+                    "physics.{name}: friction and rolling_friction must be ≥ 0 and \
+                     restitution in [0, 1]"
                 ));
             }
         }
@@ -169,7 +182,7 @@ pub struct SettleSpec {
     #[serde(default = "default_linear")]
     pub linear_mps: f64,
     /// Angular speed below which an object is calm, rad/s (default 0.1: a 1 cm tube still
-    /// rolling at 1 mm/s counts as calm; rapier has no rolling friction to stop it).
+    /// rolling at 1 mm/s counts as calm).
     #[serde(default = "default_angular")]
     pub angular_radps: f64,
     /// Consecutive calm steps needed (default 24, 0.1 s at 240 Hz).
@@ -417,10 +430,94 @@ impl SimWorld {
         self.objects.len() - 1
     }
 
-    /// One physics step.
+    /// One physics step, then the objects' rolling friction (see [`Material::rolling_friction`]).
     pub fn step(&mut self) {
         self.physics.step();
+        self.apply_rolling_friction();
         self.steps += 1;
+    }
+
+    /// Bullet's rolling friction, which rapier lacks: for each contact manifold of an
+    /// object, an angular impulse against the object's rolling (its angular velocity
+    /// relative to the other body, less the part about the contact normal, which rapier's
+    /// twist friction covers) of at most `r · Jₙ` (Jₙ the manifold's normal impulse this
+    /// step, r combined as r₁·μ₂ + r₂·μ₁), and never more than stops the rolling. Bullet
+    /// solves it inside its iterations; here it is one pass after the solve, manifold by
+    /// manifold, which gives the same deceleration (r·N / I) for a body rolling on the ground.
+    /// Without it a tube dropped on a plane rolls on at its landing speed for good.
+    fn apply_rolling_friction(&mut self) {
+        let spec = self.spec.object;
+        if spec.rolling_friction <= 0.0 || self.objects.is_empty() {
+            return;
+        }
+        let ph = &mut self.physics;
+        // (other body's angular velocity, contact normal, impulse limit) per manifold.
+        let mut manifolds: Vec<(Vec3, Vec3, f32)> = Vec::new();
+        for o in &self.objects {
+            let Some(rb) = ph.bodies.get(o.body) else {
+                continue;
+            };
+            if rb.is_sleeping() {
+                continue;
+            }
+            manifolds.clear();
+            for &c in rb.colliders() {
+                for pair in ph.narrow_phase.contact_pairs_with(c) {
+                    let Some(contact) = pair.rigid() else {
+                        continue;
+                    };
+                    let other_c = if pair.collider1 == c {
+                        pair.collider2
+                    } else {
+                        pair.collider1
+                    };
+                    let Some(other) = ph.colliders.get(other_c) else {
+                        continue;
+                    };
+                    let other_body = other.parent();
+                    let other_is_object =
+                        other_body.is_some_and(|b| self.objects.iter().any(|x| x.body == b));
+                    let mut r = spec.rolling_friction * f64::from(other.friction());
+                    if other_is_object {
+                        r += spec.rolling_friction * spec.friction;
+                    }
+                    let other_w = other_body
+                        .and_then(|b| ph.bodies.get(b))
+                        .map_or(Vec3::ZERO, rapier3d::dynamics::RigidBody::angvel);
+                    for m in &contact.manifolds {
+                        let jn: f32 = m.points.iter().map(|p| p.data.impulse.abs()).sum();
+                        if jn > 0.0 {
+                            manifolds.push((other_w, m.data.normal, r as f32 * jn));
+                        }
+                    }
+                }
+            }
+            if manifolds.is_empty() {
+                continue;
+            }
+            let Some(rb) = ph.bodies.get_mut(o.body) else {
+                continue;
+            };
+            let inv_inertia = rb.mass_properties().effective_world_inv_inertia;
+            let mut w = rb.angvel();
+            for &(other_w, n, limit) in &manifolds {
+                let rel = w - other_w;
+                let roll = rel - n * n.dot(rel);
+                let speed = roll.length();
+                if speed <= 0.0 {
+                    continue;
+                }
+                let d = roll / speed;
+                let dw_per_impulse = inv_inertia * d;
+                let k = dw_per_impulse.dot(d);
+                if k <= 0.0 {
+                    continue;
+                }
+                let impulse = limit.min(speed / k);
+                w -= dw_per_impulse * impulse;
+            }
+            rb.set_angvel(w, false);
+        }
     }
 
     /// World pose of object `i`: (translation, rotation).

@@ -242,3 +242,52 @@ fn depth_noise_makes_stereo_holes_at_edges() {
     let sd = (ground.iter().map(|e| e * e).sum::<f64>() / ground.len() as f64).sqrt();
     assert!((sd - 0.00016).abs() < 0.00003, "σ {sd}");
 }
+
+/// Spins the reference tube up to `speed_mps` rolling on the Mars plane and returns its
+/// angular speed after `steps` steps.
+fn roll(rolling_friction: f64, speed_mps: f32, steps: u32) -> f32 {
+    use grasp_sim::math::{Quat, Vec3};
+    use grasp_sim::world::{PhysicsSpec, SimWorld, StaticScene};
+    let mut spec = PhysicsSpec::default();
+    spec.object.rolling_friction = rolling_friction;
+    let scene = StaticScene {
+        terrain: grasp_sim::terrain::Terrain::plane(false),
+        rocks: Vec::new(),
+        regolith_offset_m: grasp_sim::math::Vec2::ZERO,
+    };
+    let mut w = SimWorld::new(&spec, scene);
+    // Lying along y, one radius up: it rolls along x.
+    let i = w.add_object(
+        tube(),
+        Vec3::new(0.0, 0.0, 0.01),
+        Quat::from_rotation_x(std::f32::consts::FRAC_PI_2),
+        1,
+    );
+    for _ in 0..24 {
+        w.step();
+    }
+    let body = w.objects[i].body;
+    let rb = w.physics.bodies.get_mut(body).unwrap();
+    rb.set_linvel(Vec3::new(speed_mps, 0.0, 0.0), true);
+    rb.set_angvel(Vec3::new(0.0, speed_mps / 0.01, 0.0), true);
+    for _ in 0..steps {
+        w.step();
+    }
+    w.physics.bodies[body].angvel().length()
+}
+
+#[test]
+fn rolling_friction_stops_a_rolling_tube_as_bullet_does() {
+    // Bullet's rolling friction (the reference tube's 0.0005 × the plane's friction 0.8) is
+    // a torque of up to r·μ·N against rolling: the 50 g tube of radius 1 cm, rolling at
+    // 2 cm/s (2 rad/s), decelerates at about r·μ·g·m / I_contact and stops within a second.
+    // 10 cm/s (10 rad/s) at r·μ·g / (I/m) ≈ 0.0004 · 3.71 / 2e-4 ≈ 7 rad/s² stops in about
+    // 1.4 s; the facets of the 32-sided hull take a little more.
+    let with = roll(0.0005, 0.1, 480);
+    assert!(with < 0.05, "still rolling at {with} rad/s after 2 s");
+    let early = roll(0.0005, 0.1, 60);
+    assert!(early > 3.0, "stopped too soon: {early} rad/s after 0.25 s");
+    // Without it the tube rolls on (the damping and the facets slow it a little).
+    let without = roll(0.0, 0.1, 240);
+    assert!(without > 1.0, "{without} rad/s after 1 s");
+}

@@ -4,7 +4,17 @@
 use grasp_train::bench::{bench_infer, bench_train};
 use grasp_train::model::Arch;
 
+// The allocator of the `grasp` binary, set up as its `main` does (see there), so the figures
+// match it.
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 fn main() {
+    #[allow(unsafe_code)]
+    // SAFETY: sets one of mimalloc's global options (purge delay, index 15 of v3's `mi_option_e`).
+    unsafe {
+        libmimalloc_sys::mi_option_set(15, -1);
+    }
     let args: Vec<String> = std::env::args().collect();
     let what = args.get(1).map_or("all", String::as_str);
     let batch: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(32);

@@ -2,16 +2,12 @@
 //! per CPU-second when the platform reports it).
 //!
 //! `cargo run --release -p grasp-trials --example bench_trials -- [scenes] [trials_per_scene]
-//! [--exact]` (`--exact`: every step simulated, no free-air fast-forward, no skipped lift)
+//! [--exact]` (`--exact`: every step simulated, no free-air fast-forward, no skipped lift or hold)
 
 fn main() {
     let exact = std::env::args().any(|a| a == "--exact");
     let protocol = if exact {
-        grasp_trials::trial::Protocol {
-            free_air_margin_m: None,
-            skip_lift_when_empty: false,
-            ..grasp_trials::trial::Protocol::default()
-        }
+        grasp_trials::trial::Protocol::default().exact()
     } else {
         grasp_trials::trial::Protocol::default()
     };

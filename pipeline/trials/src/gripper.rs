@@ -17,9 +17,9 @@
 use std::path::{Path, PathBuf};
 
 use rapier3d::prelude::{
-    ActiveCollisionTypes, CoefficientCombineRule, ColliderBuilder, ColliderHandle, Group,
-    ImpulseJointHandle, InteractionGroups, InteractionTestMode, JointAxis, MotorModel,
-    PhysicsWorld, PrismaticJointBuilder, RigidBodyBuilder, RigidBodyHandle,
+    ActiveCollisionTypes, CoefficientCombineRule, ColliderBuilder, ColliderHandle,
+    GenericJointBuilder, Group, ImpulseJointHandle, InteractionGroups, InteractionTestMode,
+    JointAxesMask, JointAxis, MotorModel, PhysicsWorld, RigidBodyBuilder, RigidBodyHandle,
 };
 use serde::{Deserialize, Serialize};
 
@@ -494,7 +494,13 @@ impl GripperBodies {
                         position_m + rot * local,
                         rot,
                     ))
-                    .can_sleep(false),
+                    .can_sleep(false)
+                    // The palm never turns during a trial (its yaw is set once, at the
+                    // teleport), so a finger rigidly guided by it keeps its orientation: locking
+                    // the rotations is exact, and it spares the joint its three angular rows,
+                    // which the 50 Gauss–Seidel iterations per step solve 50 times each (the
+                    // joint rows were half of a trial's time, 7 rows per finger; now 4).
+                    .lock_rotations(),
             );
             let c = world.insert_collider(
                 material(
@@ -505,13 +511,18 @@ impl GripperBodies {
                 ),
                 Some(body),
             );
-            let joint = PrismaticJointBuilder::new(Vec3::new(sign, 0.0, 0.0))
+            // A prismatic joint along the palm's local ±x whose angular part the locked
+            // rotations above already enforce: the two cross-axis translations locked, the
+            // axis limited and motorised.
+            let joint = GenericJointBuilder::new(JointAxesMask::LIN_Y | JointAxesMask::LIN_Z)
+                .local_axis1(Vec3::new(sign, 0.0, 0.0))
+                .local_axis2(Vec3::new(sign, 0.0, 0.0))
                 .local_anchor1(Vec3::new(0.0, 0.0, zc))
                 .local_anchor2(Vec3::ZERO)
-                .limits([0.0, (g.max_opening_m / 2.0) as f32])
-                .motor_model(MotorModel::ForceBased)
-                .motor_velocity(0.0, 1.0e3)
-                .motor_max_force(drive.finger_force_n as f32)
+                .limits(JointAxis::LinX, [0.0, (g.max_opening_m / 2.0) as f32])
+                .motor_model(JointAxis::LinX, MotorModel::ForceBased)
+                .motor_velocity(JointAxis::LinX, 0.0, 1.0e3)
+                .motor_max_force(JointAxis::LinX, drive.finger_force_n as f32)
                 .contacts_enabled(false);
             // The joint coordinate is the distance of the finger frame (its pad's inner
             // face) from the palm's centre line. Anchoring it at the pad, not at the palm

@@ -2,7 +2,7 @@
 //! into labelled grasps and lets trained models be tested by actually grasping.
 //!
 //! - [`gripper`]: the floating parallel-jaw gripper. A **mapped two-pad model**: kinematic
-//!   palm, two dynamic pads on prismatic joints with force- and speed-limited motors,
+//!   palm, two dynamic pads (rotations locked) on prismatic joints with force- and speed-limited motors,
 //!   opening 0–85 mm. Its dimensions come from a URDF read with `urdf-rs`: the real Robotiq
 //!   2F-85 (`shared/data/gripper/pick-place-robot/urdf/robotiq_2f_85.urdf`; forward
 //!   kinematics at the open position, inner-finger STL meshes with their `scale`, mapped to
@@ -10,12 +10,14 @@
 //!   two-pad URDF such as the reference's `anchors/gripper.urdf`, whose dimensions are the
 //!   built-in default ([`gripper::GripperGeometry::reference`]).
 //! - [`trial`]: one attempt with the reference's phases and constants ([`trial::Protocol`]);
-//!   every trial restores the same settled snapshot ([`trial::TrialWorld`]). Two shortcuts,
-//!   on by default and off in debug recordings: the free-air fast-forward (a downward shape
-//!   cast skips the pre-steps and the descent until 5 mm before anything, only when the
-//!   scene is at rest; `Protocol::free_air_margin_m`) and the skipped lift when the pads shut
-//!   on nothing (`Protocol::skip_lift_when_empty`). Both count the skipped steps in `steps`
-//!   as the reference does; `TrialOutcome::simulated_steps` has the steps really taken.
+//!   every trial restores the same settled snapshot ([`trial::TrialWorld`]). Three shortcuts,
+//!   on by default and off in debug recordings and with [`trial::Protocol::exact`]: the
+//!   free-air fast-forward (a downward shape cast skips the pre-steps and the descent until
+//!   5 mm before anything, only when the scene is at rest; `Protocol::free_air_margin_m`),
+//!   the skipped lift when the pads shut on nothing (`Protocol::skip_lift_when_empty`) and
+//!   the rest of the lift and hold skipped once the object is out of the pads' reach for good
+//!   (`Protocol::skip_rest_when_dropped`). All count the skipped steps in `steps` as the
+//!   reference does; `TrialOutcome::simulated_steps` has the steps really taken.
 //! - [`label`]: the reference's Monte-Carlo sampling (w, pixel ~ N(bbox centre, σ), θ) and
 //!   the `grasps` rows (`label_source = "sim_trial"`, with the `trial` details).
 //! - [`catalog`]: scenes are **regenerated** from the `simulate` stage's params and index

@@ -91,8 +91,23 @@ pub struct Protocol {
     /// closed pads cannot raise an object they do not touch or that lies under them, nor put
     /// it between them, so the outcome (failure) is decided; the lift and hold steps are counted in
     /// `steps` but not simulated, and `lifted_height_m` is the object's rise at that point.
+    /// The close itself ends as soon as that holds with the object at rest on two steps
+    /// running (the palm holds still and shut pads stay shut, so the close's remaining steps
+    /// change nothing); they are counted in `steps` too.
     #[serde(default = "d_true")]
     pub skip_lift_when_empty: bool,
+    /// End the lift or the hold once the object is out of the gripper's reach for good
+    /// (default true): no part of the gripper touches it, and the highest its top can still
+    /// get lies below the fingertips by more than 5 mm. That height is the top of the
+    /// object's bounding box plus the rise its kinetic energy can buy against gravity
+    /// (E / m·g), plus, when it turns, the most a rotation can lift its top (its bounding
+    /// radius about the centre of mass less the box's current reach above it). The
+    /// fingertips only rise or stay during the lift and the hold (a shake moves them
+    /// sideways), so the pads cannot touch the object again and the trial fails; the steps
+    /// left are counted in `steps` but not simulated, and `lifted_height_m` is the object's
+    /// rise at that point.
+    #[serde(default = "d_true")]
+    pub skip_rest_when_dropped: bool,
 }
 
 /// See [`Protocol::solver_mode`].
@@ -170,6 +185,17 @@ impl Default for Protocol {
 }
 
 impl Protocol {
+    /// This protocol with every step simulated: no free-air fast-forward, no skipped lift
+    /// (the reference's way, for checking that the shortcuts keep the outcomes).
+    pub fn exact(&self) -> Protocol {
+        Protocol {
+            free_air_margin_m: None,
+            skip_lift_when_empty: false,
+            skip_rest_when_dropped: false,
+            ..*self
+        }
+    }
+
     /// Checks ranges.
     pub fn validate(&self) -> Result<(), String> {
         if !(self.approach_tip_height_m > self.z_limit_tip_m
@@ -286,11 +312,7 @@ impl TrialWorld {
     ) -> TrialOutcome {
         let mut world = self.snapshot.restore();
         let g = self.gripper;
-        let full = Protocol {
-            free_air_margin_m: None,
-            skip_lift_when_empty: false,
-            ..*protocol
-        };
+        let full = protocol.exact();
         let pr = if hook.is_some() { &full } else { protocol };
         let n = world.spec.solver_iterations as usize;
         let ip = &mut world.physics.integration_parameters;
@@ -375,38 +397,72 @@ impl TrialWorld {
         }
         let stop_tip_height_m = zb - tip - ground;
         let opening_at_close_m = f64::from(g.opening_m(&world.physics));
-        for _ in 0..pr.close_steps {
+        let gravity = f64::from(world.physics.gravity.z.abs());
+        // Shut on nothing, and the object either untouched or wholly below the fingertips
+        // (the pads came down on top of it): rising closed pads cannot carry it.
+        let shut_empty = |world: &SimWorld| {
+            g.opening_m(&world.physics) < EMPTY_OPENING_M
+                && (!g.touches_body(&world.physics, self.object, tol)
+                    || body_top_z(world, self.object) <= (zb - tip) as f32 + EMPTY_OPENING_M)
+        };
+        let mut empty = false;
+        let mut rested = false;
+        for k in 0..pr.close_steps {
             g.move_palm(&mut world.physics, at(zb), yaw);
             g.drive_fingers(&mut world.physics, 0.0);
             step(&mut world, &mut steps, &mut simulated, &mut hook);
+            // Shut on nothing with the object at rest (two steps running): the palm holds
+            // still and the shut pads stay shut, so the rest of the close changes nothing.
+            if pr.skip_lift_when_empty && k + 1 < pr.close_steps {
+                let resting = g.opening_m(&world.physics) < EMPTY_OPENING_M
+                    && reach_of(&world, self.object, gravity).1;
+                let settled = resting && rested;
+                rested = resting;
+                if settled && shut_empty(&world) {
+                    steps += pr.close_steps - (k + 1);
+                    empty = true;
+                    break;
+                }
+            }
         }
-        // Shut on nothing, and the object either untouched or wholly below the fingertips
-        // (the pads came down on top of it): rising closed pads cannot carry it.
-        let empty = pr.skip_lift_when_empty
-            && g.opening_m(&world.physics) < EMPTY_OPENING_M
-            && (!g.touches_body(&world.physics, self.object, tol)
-                || body_top_z(&world, self.object) <= (zb - tip) as f32 + EMPTY_OPENING_M);
+        let empty = empty || (pr.skip_lift_when_empty && shut_empty(&world));
         if empty {
             steps += pr.lift_steps + pr.hold_steps;
         } else {
             let dl = pr.lift_speed_mps * f64::from(dt);
-            for _ in 0..pr.lift_steps {
-                zb += dl;
-                g.move_palm(&mut world.physics, at(zb), yaw);
-                g.drive_fingers(&mut world.physics, 0.0);
-                step(&mut world, &mut steps, &mut simulated, &mut hook);
-            }
             let (c, s) = (f64::from(yaw.cos()), f64::from(yaw.sin()));
-            for k in 0..pr.hold_steps {
-                let mut p = at(zb);
-                if let Some(sh) = pr.shake {
-                    let t = f64::from(k + 1) * f64::from(dt);
-                    let off = sh.amplitude_m * (std::f64::consts::TAU * sh.frequency_hz * t).sin();
-                    p += Vec3::new((off * c) as f32, (off * s) as f32, 0.0);
-                }
+            let mut rested = false;
+            // Phase steps: the lift's, then the hold's.
+            let total = pr.lift_steps + pr.hold_steps;
+            for k in 0..total {
+                let p = if k < pr.lift_steps {
+                    zb += dl;
+                    at(zb)
+                } else {
+                    let mut p = at(zb);
+                    if let Some(sh) = pr.shake {
+                        let t = f64::from(k - pr.lift_steps + 1) * f64::from(dt);
+                        let off =
+                            sh.amplitude_m * (std::f64::consts::TAU * sh.frequency_hz * t).sin();
+                        p += Vec3::new((off * c) as f32, (off * s) as f32, 0.0);
+                    }
+                    p
+                };
                 g.move_palm(&mut world.physics, p, yaw);
                 g.drive_fingers(&mut world.physics, 0.0);
                 step(&mut world, &mut steps, &mut simulated, &mut hook);
+                if pr.skip_rest_when_dropped && k + 1 < total {
+                    let (reach_z, resting) = reach_of(&world, self.object, gravity);
+                    let settled = resting && rested;
+                    rested = resting;
+                    if (settled || !resting)
+                        && reach_z + DROPPED_MARGIN_M < gripper_bottom_z(&world, &g)
+                        && !g.touches_body(&world.physics, self.object, tol)
+                    {
+                        steps += total - (k + 1);
+                        break;
+                    }
+                }
             }
         }
         let z = f64::from(world.physics.bodies[self.object].center_of_mass().z);
@@ -449,6 +505,68 @@ fn body_top_z(world: &SimWorld, body: RigidBodyHandle) -> f32 {
         .filter_map(|c| world.physics.colliders.get(*c))
         .map(|c| c.compute_aabb().maxs.z)
         .fold(f32::NEG_INFINITY, f32::max)
+}
+
+/// How far below the fingertips the object's highest reachable point must lie for
+/// [`Protocol::skip_rest_when_dropped`], m.
+const DROPPED_MARGIN_M: f64 = 0.005;
+
+/// Below this speed (of its centre of mass, and of its farthest point by turning) an object
+/// is at rest, m/s. Free flight changes a speed by g·dt a step (15 mm/s on Mars at 240 Hz),
+/// so an object under this on two steps in a row is not in flight.
+const REST_SPEED_MPS: f64 = 0.001;
+
+/// The highest the top of `object` can still get, m, and whether it is at rest now (see
+/// [`Protocol::skip_rest_when_dropped`]).
+fn reach_of(world: &SimWorld, object: RigidBodyHandle, gravity_mps2: f64) -> (f64, bool) {
+    let ph = &world.physics;
+    let rb = &ph.bodies[object];
+    let com = rb.center_of_mass();
+    // Bounding radius about the centre of mass (of the colliders' boxes).
+    let radius = f64::from(
+        rb.colliders()
+            .iter()
+            .filter_map(|c| ph.colliders.get(*c))
+            .map(|c| {
+                let a = c.compute_aabb();
+                (a.maxs - com).abs().max((a.mins - com).abs()).length()
+            })
+            .fold(0.0f32, f32::max),
+    );
+    let top_z = f64::from(body_top_z(world, object));
+    let (v, w) = (
+        f64::from(rb.linvel().length()),
+        f64::from(rb.angvel().length()),
+    );
+    // Kinetic energy per unit mass, the rotational part bounded by I ≤ m·r² about any axis.
+    let e_per_kg = 0.5 * v * v + 0.5 * (w * radius) * (w * radius);
+    let rise = if gravity_mps2 > 0.0 {
+        e_per_kg / gravity_mps2
+    } else {
+        f64::INFINITY
+    };
+    let resting = v < REST_SPEED_MPS && w * radius < REST_SPEED_MPS;
+    // At rest it stays as it lies (nothing else in the scene moves it); moving, a collision
+    // may turn it, lifting its top up to a bounding radius above its centre of mass.
+    let bound = if resting {
+        top_z + rise
+    } else {
+        f64::from(com.z) + rise + radius
+    };
+    (bound, resting)
+}
+
+/// Lowest point of the gripper's colliders, m.
+fn gripper_bottom_z(world: &SimWorld, g: &GripperBodies) -> f64 {
+    [
+        g.palm_collider,
+        g.finger_colliders[0],
+        g.finger_colliders[1],
+    ]
+    .into_iter()
+    .filter_map(|c| world.physics.colliders.get(c))
+    .map(|c| f64::from(c.compute_aabb().mins.z))
+    .fold(f64::INFINITY, f64::min)
 }
 
 /// The most an object at rest may drift over the fast-forwarded time, m.

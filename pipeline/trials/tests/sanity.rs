@@ -186,15 +186,11 @@ fn robotiq_random_trials_succeed_at_a_plausible_rate() {
 }
 
 #[test]
-fn the_free_air_fast_forward_and_the_skipped_lift_keep_the_outcomes() {
+fn the_shortcuts_keep_the_outcomes() {
     // Same random trials with every step simulated and with the shortcuts (the defaults):
     // same successes, the same descent (within a few steps: the first contact on the round
     // tube depends on the pads' sub-millimetre sag), fewer simulated steps.
-    let exact = Protocol {
-        free_air_margin_m: None,
-        skip_lift_when_empty: false,
-        ..Protocol::default()
-    };
+    let exact = Protocol::default().exact();
     let sampling = Sampling {
         trials_per_scene: 8,
         ..Sampling::default()
