@@ -7,11 +7,11 @@
 //! two orders of magnitude slower than PyTorch. So on the CPU every layer here is a Candle
 //! custom op with its own backward pass, written in safe Rust and parallel with rayon:
 //!
-//! * convolution = `im2col` (custom op; backward `col2im`) followed by one Candle matmul
-//!   `W[Cout, Cin·kh·kw] @ cols[Cin·kh·kw, N·OH·OW]` (GEMM, multi-threaded, and its backward
-//!   is two more GEMMs). In `(C, N, H, W)` layout the product *is* the next activation, no
-//!   transpose needed, and a 1×1 stride-1 convolution needs no `im2col` at all (most of
-//!   ResNet-50);
+//! * convolution = one custom op: `im2col` then one GEMM (Candle's CPU matmul, multi-threaded)
+//!   `W[Cout, Cin·kh·kw] @ cols[Cin·kh·kw, N·OH·OW]`; its backward is two more GEMMs and
+//!   `col2im`, the input's skipped when the input needs no gradient. In `(C, N, H, W)` layout
+//!   the product *is* the next activation, no transpose needed, and a 1×1 stride-1
+//!   convolution needs no `im2col` at all (most of ResNet-50);
 //! * batch norm (+ optional `ReLU`) fused, per channel over a contiguous `N·H·W` run;
 //! * residual add + `ReLU` fused; 3×3/2 max-pool with argmax backward.
 //!
@@ -21,6 +21,7 @@
 
 use std::sync::{Arc, Mutex};
 
+use candle_core::backend::BackendStorage;
 use candle_core::{
     CpuStorage, CustomOp1, CustomOp2, CustomOp3, DType, Layout, Result, Shape, Storage, Tensor,
     bail,
@@ -137,53 +138,39 @@ impl ConvGeom {
     }
 }
 
-/// `im2col` in `(C, N, H, W)` layout: output `[C·k·k, N·OH·OW]`, row `c·k² + ky·k + kx`.
-struct Im2Col(ConvGeom);
-
-impl CustomOp1 for Im2Col {
-    fn name(&self) -> &'static str {
-        "grasp-im2col"
-    }
-
-    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
-        let g = self.0;
-        let x = cpu_slice(s, l, self.name())?;
-        let cols = g.cols();
-        let kk = g.k * g.k;
-        let mut out = vec![0f32; g.c * kk * cols];
-        out.par_chunks_mut(cols).enumerate().for_each(|(r, row)| {
-            let (c, ky, kx) = (r / kk, (r / g.k) % g.k, r % g.k);
-            let (lo, hi) = g.valid_ox(kx);
-            for b in 0..g.n {
-                let plane = &x[(c * g.n + b) * g.h * g.w..][..g.h * g.w];
-                for oy in 0..g.oh {
-                    let iy = (oy * g.stride + ky) as isize - g.pad as isize;
-                    if iy < 0 || iy >= g.h as isize {
-                        continue;
-                    }
-                    let src = &plane[iy as usize * g.w..][..g.w];
-                    let dst = &mut row[(b * g.oh + oy) * g.ow..][..g.ow];
-                    if g.stride == 1 {
-                        let ix0 = lo + kx - g.pad;
-                        dst[lo..hi].copy_from_slice(&src[ix0..ix0 + (hi - lo)]);
-                    } else {
-                        for (ox, d) in dst.iter_mut().enumerate().take(hi).skip(lo) {
-                            *d = src[ox * g.stride + kx - g.pad];
-                        }
+/// The column matrix `[C·k·k, N·OH·OW]` of `x` (`(C, N, H, W)`), row `c·k² + ky·k + kx`.
+fn im2col(g: &ConvGeom, x: &[f32]) -> Vec<f32> {
+    let g = *g;
+    let cols = g.cols();
+    let kk = g.k * g.k;
+    let mut out = vec![0f32; g.c * kk * cols];
+    out.par_chunks_mut(cols).enumerate().for_each(|(r, row)| {
+        let (c, ky, kx) = (r / kk, (r / g.k) % g.k, r % g.k);
+        let (lo, hi) = g.valid_ox(kx);
+        for b in 0..g.n {
+            let plane = &x[(c * g.n + b) * g.h * g.w..][..g.h * g.w];
+            for oy in 0..g.oh {
+                let iy = (oy * g.stride + ky) as isize - g.pad as isize;
+                if iy < 0 || iy >= g.h as isize {
+                    continue;
+                }
+                let src = &plane[iy as usize * g.w..][..g.w];
+                let dst = &mut row[(b * g.oh + oy) * g.ow..][..g.ow];
+                if g.stride == 1 {
+                    let ix0 = lo + kx - g.pad;
+                    dst[lo..hi].copy_from_slice(&src[ix0..ix0 + (hi - lo)]);
+                } else {
+                    for (ox, d) in dst.iter_mut().enumerate().take(hi).skip(lo) {
+                        *d = src[ox * g.stride + kx - g.pad];
                     }
                 }
             }
-        });
-        Ok((CpuStorage::F32(out), Shape::from((g.c * kk, cols))))
-    }
-
-    fn bwd(&self, _arg: &Tensor, _res: &Tensor, grad: &Tensor) -> Result<Option<Tensor>> {
-        let grad = grad.contiguous()?;
-        Ok(Some(grad.apply_op1_no_bwd(&Col2Im(self.0))?))
-    }
+        }
+    });
+    out
 }
 
-/// The adjoint of [`Im2Col`]: sums column entries back into a `(C, N, H, W)` image.
+/// The adjoint of [`im2col`]: sums column entries back into a `(C, N, H, W)` image.
 struct Col2Im(ConvGeom);
 
 impl CustomOp1 for Col2Im {
@@ -225,6 +212,106 @@ impl CustomOp1 for Col2Im {
     }
 }
 
+/// Convolution as one op: `im2col` and the GEMM forward; in the backward pass the two GEMMs
+/// and `col2im`. So the column matrix (9× the input for a 3×3 kernel, 49× for the 7×7 stem)
+/// is never a graph node: Candle's backward pass gives every node's gradient a zero tensor to
+/// add into, and computes both products of a matmul even when one side needs no gradient
+/// (the stem's input image). For `ResNet-50` that was about 1.8 GB of column-matrix gradients
+/// zeroed, added and freed every step, and a 7.5 GFLOP product nobody used.
+struct Conv2dOp {
+    g: ConvGeom,
+    cout: usize,
+    /// The forward pass's column matrix, kept for the weight gradient when a backward pass
+    /// may follow (`None` for a 1×1 stride-1 convolution, whose column matrix is `x`).
+    cols: Mutex<Option<Vec<f32>>>,
+    keep_cols: bool,
+}
+
+impl Conv2dOp {
+    fn pointwise(&self) -> bool {
+        self.g.k == 1 && self.g.stride == 1 && self.g.pad == 0
+    }
+
+    fn kdim(&self) -> usize {
+        self.g.c * self.g.k * self.g.k
+    }
+}
+
+impl CustomOp2 for Conv2dOp {
+    fn name(&self) -> &'static str {
+        "grasp-conv2d"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let g = self.g;
+        if !l1.is_contiguous() || !l2.is_contiguous() {
+            bail!("{}: inputs must be contiguous", self.name());
+        }
+        let (kdim, ncols) = (self.kdim(), g.cols());
+        let w_layout = Layout::contiguous_with_offset((self.cout, kdim), l2.start_offset());
+        let bmnk = (1, self.cout, ncols, kdim);
+        let out = if self.pointwise() {
+            let x_layout = Layout::contiguous_with_offset((kdim, ncols), l1.start_offset());
+            s2.matmul(s1, bmnk, &w_layout, &x_layout)?
+        } else {
+            let cols = CpuStorage::F32(im2col(&g, cpu_slice(s1, l1, self.name())?));
+            let out = s2.matmul(&cols, bmnk, &w_layout, &Layout::contiguous((kdim, ncols)))?;
+            if self.keep_cols
+                && let CpuStorage::F32(v) = cols
+            {
+                *self.cols.lock().expect("conv stash") = Some(v);
+            }
+            out
+        };
+        Ok((out, Shape::from((self.cout, g.n, g.oh, g.ow))))
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        w: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>)> {
+        let g = self.g;
+        let (kdim, ncols) = (self.kdim(), g.cols());
+        let grad = grad.detach().contiguous()?.reshape((self.cout, ncols))?;
+        // The stem's input (the image batch) needs no gradient.
+        let needs_grad_x = x.track_op();
+        let x = x.detach();
+        let cols = if self.pointwise() {
+            x.reshape((kdim, ncols))?
+        } else {
+            let kept = self.cols.lock().expect("conv stash").take();
+            let v = match kept {
+                Some(v) => v,
+                // A second backward pass over the same graph: recompute.
+                None => with_data(&x, self.name(), |d| im2col(&g, d))?,
+            };
+            Tensor::from_vec(v, (kdim, ncols), x.device())?
+        };
+        let grad_w = grad.matmul(&cols.t()?)?.reshape(w.shape())?;
+        drop(cols);
+        let grad_x = if needs_grad_x {
+            let grad_cols = w.detach().reshape((self.cout, kdim))?.t()?.matmul(&grad)?;
+            Some(if self.pointwise() {
+                grad_cols.reshape((g.c, g.n, g.h, g.w))?
+            } else {
+                grad_cols.apply_op1_no_bwd(&Col2Im(g))?
+            })
+        } else {
+            None
+        };
+        Ok((grad_x, Some(grad_w)))
+    }
+}
+
 /// 2-D convolution without bias: `x` is `(Cin, N, H, W)`, `w` is `(Cout, Cin, k, k)`
 /// (PyTorch's layout); the result is `(Cout, N, OH, OW)`.
 pub fn conv2d(
@@ -247,16 +334,13 @@ pub fn conv2d(
             .transpose(0, 1)?
             .contiguous(),
         Kernels::Fused => {
-            let g = ConvGeom::new(c, n, h, wd, k, stride, pad);
-            let x = x.contiguous()?;
-            let cols = if k == 1 && stride == 1 && pad == 0 {
-                x.reshape((c, n * h * wd))?
-            } else {
-                x.apply_op1(Im2Col(g))?
+            let op = Conv2dOp {
+                g: ConvGeom::new(c, n, h, wd, k, stride, pad),
+                cout,
+                cols: Mutex::new(None),
+                keep_cols: x.track_op() || w.track_op(),
             };
-            w.reshape((cout, cin * k * k))?
-                .matmul(&cols)?
-                .reshape((cout, n, g.oh, g.ow))
+            x.contiguous()?.apply_op2(&w.contiguous()?, op)
         }
     }
 }
@@ -767,6 +851,29 @@ mod tests {
                 1e-4,
             );
         }
+    }
+
+    #[test]
+    fn conv_of_a_constant_input_gives_the_weight_gradient_only() {
+        // The stem: the image batch is no variable, so no input gradient is computed.
+        let x = rand(&[3, 2, 9, 11], 1);
+        let run = |k: Kernels| {
+            let w = Var::from_tensor(&rand(&[4, 3, 7, 7], 2)).unwrap();
+            let y = conv2d(&x, w.as_tensor(), 2, 3, k).unwrap();
+            let loss = (&y * &rand(y.dims(), 99)).unwrap().sum_all().unwrap();
+            let grads = loss.backward().unwrap();
+            assert!(grads.get(&x).is_none());
+            grads.get(&w).unwrap().clone()
+        };
+        let (a, b) = (run(Kernels::Fused), run(Kernels::Reference));
+        assert!(max_diff(&a, &b) < 1e-4, "{}", max_diff(&a, &b));
+        // A second backward pass over the same graph recomputes the column matrix.
+        let w = Var::from_tensor(&rand(&[4, 3, 3, 3], 3)).unwrap();
+        let y = conv2d(&x, w.as_tensor(), 1, 1, Kernels::Fused).unwrap();
+        let loss = y.sum_all().unwrap();
+        let g1 = loss.backward().unwrap().get(&w).unwrap().clone();
+        let g2 = loss.backward().unwrap().get(&w).unwrap().clone();
+        assert!(max_diff(&g1, &g2) < 1e-6);
     }
 
     #[test]
