@@ -93,7 +93,10 @@ pub struct Protocol {
     /// `steps` but not simulated, and `lifted_height_m` is the object's rise at that point.
     /// The close itself ends as soon as that holds with the object at rest on two steps
     /// running (the palm holds still and shut pads stay shut, so the close's remaining steps
-    /// change nothing); they are counted in `steps` too.
+    /// change nothing), and is not simulated at all when the descent already ended with the
+    /// object wholly below the fingertips (the pads came down on top of it: closing sideways
+    /// and rising, they can push it down or aside but neither get it between them nor raise
+    /// it). The steps left out are counted in `steps` too.
     #[serde(default = "d_true")]
     pub skip_lift_when_empty: bool,
     /// End the lift or the hold once the object is out of the gripper's reach for good
@@ -405,9 +408,17 @@ impl TrialWorld {
                 && (!g.touches_body(&world.physics, self.object, tol)
                     || body_top_z(world, self.object) <= (zb - tip) as f32 + EMPTY_OPENING_M)
         };
-        let mut empty = false;
+        // The pads came down on top of the object: it lies wholly below the fingertips, so
+        // the pads, closing sideways and then rising, can push it down or aside but never get
+        // it between them nor raise it; the trial fails whatever the close does.
+        let on_top = pr.skip_lift_when_empty
+            && body_top_z(&world, self.object) <= (zb - tip) as f32 + EMPTY_OPENING_M;
+        let mut empty = on_top;
+        if on_top {
+            steps += pr.close_steps;
+        }
         let mut rested = false;
-        for k in 0..pr.close_steps {
+        for k in 0..if on_top { 0 } else { pr.close_steps } {
             g.move_palm(&mut world.physics, at(zb), yaw);
             g.drive_fingers(&mut world.physics, 0.0);
             step(&mut world, &mut steps, &mut simulated, &mut hook);
