@@ -734,18 +734,34 @@ impl GripperBodies {
 mod tests {
     use super::*;
 
-    fn data(rel: &str) -> PathBuf {
-        Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../../../shared")
-            .join(rel)
+    /// A file of `../shared` (`data/…` honours `GRASP_SAMPLE_DATA`), or `None` with a notice
+    /// when it is missing outside CI; under CI a missing file fails the test.
+    fn shared(rel: &str) -> Option<PathBuf> {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared");
+        let p = match (
+            rel.strip_prefix("data/"),
+            std::env::var_os("GRASP_SAMPLE_DATA"),
+        ) {
+            (Some(r), Some(d)) => PathBuf::from(d).join(r),
+            _ => root.join(rel),
+        };
+        if p.exists() {
+            return Some(p);
+        }
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "sample file missing: {}",
+            p.display()
+        );
+        eprintln!("notice: {} not found; skipping", p.display());
+        None
     }
 
     #[test]
     fn reference_urdf_reads_as_the_built_in_reference() {
-        let p = data("anchors/gripper.urdf");
-        if !p.exists() {
+        let Some(p) = shared("anchors/gripper.urdf") else {
             return;
-        }
+        };
         let g = GripperGeometry::from_urdf(&p).unwrap();
         let r = GripperGeometry::reference();
         assert!((g.max_opening_m - r.max_opening_m).abs() < 1e-9);
@@ -757,10 +773,9 @@ mod tests {
 
     #[test]
     fn robotiq_maps_to_an_85_mm_two_pad_gripper() {
-        let p = data("data/gripper/pick-place-robot/urdf/robotiq_2f_85.urdf");
-        if !p.exists() {
+        let Some(p) = shared("data/gripper/pick-place-robot/urdf/robotiq_2f_85.urdf") else {
             return;
-        }
+        };
         let g = GripperGeometry::from_urdf(&p).unwrap();
         g.validate().unwrap();
         // The 2F-85 opens 85 mm; its pads are about 22 mm wide and the fingertips about

@@ -69,6 +69,10 @@ pub enum BenchWhat {
         scenes: usize,
         #[arg(long, default_value_t = 10)]
         trials_per_scene: u32,
+        /// Simulate every step of every trial (no free-air fast-forward, no decided-outcome
+        /// shortcuts): the reference's way of running the protocol.
+        #[arg(long)]
+        exact: bool,
     },
     /// Training images per second (`SGD` step, `MSE` loss) and inference images per second,
     /// all cores (reference: `../shared/anchors/bench_torch_train.py`, PyTorch with oneDNN).
@@ -228,12 +232,19 @@ pub fn bench(args: &BenchArgs) -> Result<()> {
         BenchWhat::Trials {
             scenes,
             trials_per_scene,
+            exact,
         } => {
-            let b = grasp_trials::bench_trials(*scenes, *trials_per_scene)?;
+            let protocol = grasp_trials::trial::Protocol::default();
+            let protocol = if *exact { protocol.exact() } else { protocol };
+            let b = grasp_trials::bench::bench_trials_with(*scenes, *trials_per_scene, &protocol)?;
             writeln!(
                 out,
-                "{} trials ({scenes} scenes × {trials_per_scene}); success rate {:.3}; {:.1} steps per trial; {:.0} physics steps per s",
-                b.trials, b.success_rate, b.steps_per_trial, b.steps_per_s
+                "{} trials ({scenes} scenes × {trials_per_scene}); success rate {:.3}; {:.1} steps per trial, {:.1} simulated; {:.0} physics steps per s",
+                b.trials,
+                b.success_rate,
+                b.steps_per_trial,
+                b.simulated_steps_per_trial,
+                b.steps_per_s
             )?;
             let cpu = b
                 .one_core_per_cpu_s
