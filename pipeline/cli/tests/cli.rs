@@ -29,21 +29,9 @@ fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
 }
 
-/// The real sample data: `$GRASP_SAMPLE_DATA` or `../shared/data` beside the repository.
-/// Missing data fails under CI and skips (with a notice) elsewhere.
+/// The shared sample data (see [`grasp_io::sample_data`]), made absolute.
 fn sample_data() -> Option<PathBuf> {
-    let dir = std::env::var_os("GRASP_SAMPLE_DATA")
-        .map_or_else(|| repo().join("../shared/data"), PathBuf::from);
-    if dir.join("jacquard").is_dir() {
-        return Some(dir.canonicalize().unwrap());
-    }
-    assert!(
-        std::env::var_os("CI").is_none(),
-        "sample data missing at {} (set GRASP_SAMPLE_DATA)",
-        dir.display()
-    );
-    eprintln!("NOTICE: sample data missing at {}; skipping", dir.display());
-    None
+    grasp_io::sample_data::root_with("jacquard").map(|d| d.canonicalize().unwrap())
 }
 
 #[test]

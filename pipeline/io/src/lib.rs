@@ -9,6 +9,7 @@
 
 mod atomic;
 mod read;
+pub mod sample_data;
 pub mod stage_table;
 pub mod workspace;
 mod write;

@@ -16,26 +16,9 @@ use grasp_schema::{GraspRecord, MetricRecord, PredictionRecord, SceneRecord, Spl
 use rand::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
 
-/// The shared sample data (`$GRASP_SAMPLE_DATA`, else `<repo>/../shared/data`). Missing: panics
-/// under CI, else the test is skipped with a notice.
+/// The shared sample data (see [`grasp_io::sample_data`]), made absolute.
 fn sample_data() -> Option<PathBuf> {
-    let base = std::env::var_os("GRASP_SAMPLE_DATA").map_or_else(
-        || PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data")),
-        PathBuf::from,
-    );
-    if base.join("jacquard").is_dir() {
-        return Some(base.canonicalize().unwrap());
-    }
-    assert!(
-        std::env::var_os("CI").is_none(),
-        "sample data {} is missing (set GRASP_SAMPLE_DATA); CI requires it",
-        base.display()
-    );
-    eprintln!(
-        "NOTICE: sample data {} missing; test skipped",
-        base.display()
-    );
-    None
+    grasp_io::sample_data::root_with("jacquard").map(|d| d.canonicalize().unwrap())
 }
 
 #[derive(Debug, Default, Serialize, Deserialize, schemars::JsonSchema)]

@@ -17,10 +17,7 @@ use grasp_sim::scene::{Aim, SceneSpec, generate_scene};
 use grasp_sim::terrain::{GroundSpec, TerrainSource};
 
 fn main() {
-    let data = std::env::var_os("GRASP_SAMPLE_DATA").map_or_else(
-        || PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data")),
-        PathBuf::from,
-    );
+    let data = grasp_io::sample_data::dir();
     let out = PathBuf::from("/tmp/sim_gallery");
     std::fs::create_dir_all(&out).unwrap();
     let ycb = data.join("ycb/pybullet_object_models/ycb_objects");

@@ -8,25 +8,8 @@ use grasp_sim::objects::{
     MeshConvert, MeshScale, ObjectKind, VhacdSpec, ViewFit, convert_mesh, read_urdf, write_urdf,
 };
 
-/// The shared sample data, or `None` (with a notice) when it is missing outside CI.
 fn sample_data() -> Option<PathBuf> {
-    let dir = std::env::var_os("GRASP_SAMPLE_DATA").map_or_else(
-        || PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data")),
-        PathBuf::from,
-    );
-    if dir.join("ycb").is_dir() {
-        return Some(dir);
-    }
-    assert!(
-        std::env::var_os("CI").is_none(),
-        "sample data missing at {} (set GRASP_SAMPLE_DATA)",
-        dir.display()
-    );
-    eprintln!(
-        "notice: sample data not found at {}; skipping",
-        dir.display()
-    );
-    None
+    grasp_io::sample_data::root_with("ycb")
 }
 
 fn convert_opts(scale: MeshScale) -> MeshConvert {

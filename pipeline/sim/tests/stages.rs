@@ -8,25 +8,9 @@ use grasp_sim::objects_table::read_objects;
 use grasp_sim::stage::{ObjectsStage, SimulateStage};
 
 fn sample_banana() -> Option<PathBuf> {
-    let dir = std::env::var_os("GRASP_SAMPLE_DATA").map_or_else(
-        || PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data")),
-        PathBuf::from,
-    );
-    let p =
-        dir.join("ycb/pybullet_object_models/ycb_objects/YcbBanana/textured_simple_reoriented.obj");
-    if p.is_file() {
-        return Some(p);
-    }
-    assert!(
-        std::env::var_os("CI").is_none(),
-        "sample data missing at {}",
-        dir.display()
-    );
-    eprintln!(
-        "notice: sample data not found at {}; the pipeline runs with tubes only",
-        dir.display()
-    );
-    None
+    grasp_io::sample_data::find(
+        "ycb/pybullet_object_models/ycb_objects/YcbBanana/textured_simple_reoriented.obj",
+    )
 }
 
 fn png_size(bytes: &[u8]) -> (u32, u32) {

@@ -118,25 +118,8 @@ fn same_seed_gives_identical_scenes_at_one_and_two_threads() {
     assert!(one[0] != one[1], "different scenes differ");
 }
 
-/// The shared sample data, or `None` (with a notice) when it is missing outside CI.
 fn sample_data() -> Option<std::path::PathBuf> {
-    let dir = std::env::var_os("GRASP_SAMPLE_DATA").map_or_else(
-        || std::path::PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data")),
-        std::path::PathBuf::from,
-    );
-    if dir.join("terrain").is_dir() {
-        return Some(dir);
-    }
-    assert!(
-        std::env::var_os("CI").is_none(),
-        "sample data missing at {} (set GRASP_SAMPLE_DATA)",
-        dir.display()
-    );
-    eprintln!(
-        "notice: sample data not found at {}; skipping",
-        dir.display()
-    );
-    None
+    grasp_io::sample_data::root_with("terrain")
 }
 
 #[test]

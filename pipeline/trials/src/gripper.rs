@@ -734,32 +734,10 @@ impl GripperBodies {
 mod tests {
     use super::*;
 
-    /// A file of `../shared` (`data/…` honours `GRASP_SAMPLE_DATA`), or `None` with a notice
-    /// when it is missing outside CI; under CI a missing file fails the test.
-    fn shared(rel: &str) -> Option<PathBuf> {
-        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared");
-        let p = match (
-            rel.strip_prefix("data/"),
-            std::env::var_os("GRASP_SAMPLE_DATA"),
-        ) {
-            (Some(r), Some(d)) => PathBuf::from(d).join(r),
-            _ => root.join(rel),
-        };
-        if p.exists() {
-            return Some(p);
-        }
-        assert!(
-            std::env::var_os("CI").is_none(),
-            "sample file missing: {}",
-            p.display()
-        );
-        eprintln!("notice: {} not found; skipping", p.display());
-        None
-    }
-
     #[test]
     fn reference_urdf_reads_as_the_built_in_reference() {
-        let Some(p) = shared("anchors/gripper.urdf") else {
+        // The anchors sit beside the sample data: `shared/anchors`.
+        let Some(p) = grasp_io::sample_data::find("../anchors/gripper.urdf") else {
             return;
         };
         let g = GripperGeometry::from_urdf(&p).unwrap();
@@ -773,7 +751,9 @@ mod tests {
 
     #[test]
     fn robotiq_maps_to_an_85_mm_two_pad_gripper() {
-        let Some(p) = shared("data/gripper/pick-place-robot/urdf/robotiq_2f_85.urdf") else {
+        let Some(p) =
+            grasp_io::sample_data::find("gripper/pick-place-robot/urdf/robotiq_2f_85.urdf")
+        else {
             return;
         };
         let g = GripperGeometry::from_urdf(&p).unwrap();

@@ -212,25 +212,9 @@ fn manual_mode_records_frames_and_execute_runs_predictions() {
 }
 
 fn sample_banana() -> Option<std::path::PathBuf> {
-    let dir = std::env::var_os("GRASP_SAMPLE_DATA").map_or_else(
-        || std::path::PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data")),
-        std::path::PathBuf::from,
-    );
-    let p =
-        dir.join("ycb/pybullet_object_models/ycb_objects/YcbBanana/textured_simple_reoriented.obj");
-    if p.is_file() {
-        return Some(p);
-    }
-    assert!(
-        std::env::var_os("CI").is_none(),
-        "sample data missing at {}",
-        dir.display()
-    );
-    eprintln!(
-        "notice: sample data not found at {}; tubes only",
-        dir.display()
-    );
-    None
+    grasp_io::sample_data::find(
+        "ycb/pybullet_object_models/ycb_objects/YcbBanana/textured_simple_reoriented.obj",
+    )
 }
 
 /// Regression: the `objects` stage lists its table under the manifest's `files`, not its

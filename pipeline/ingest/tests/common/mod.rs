@@ -7,28 +7,10 @@ use std::path::{Path, PathBuf};
 
 use image::{ImageBuffer, Luma, Rgb};
 
-/// The shared sample data (`$GRASP_SAMPLE_DATA`, else `<repo>/../shared/data`), joined with
-/// `sub`. When it is missing: panics if `CI` is set, else prints a notice and returns `None`
-/// (the caller then returns).
+/// The shared sample data's `sub` folder (see [`grasp_io::sample_data::find`]: missing data
+/// fails under CI and skips elsewhere).
 pub fn sample_data(sub: &str) -> Option<PathBuf> {
-    let base = std::env::var_os("GRASP_SAMPLE_DATA").map_or_else(
-        || PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data")),
-        PathBuf::from,
-    );
-    let dir = base.join(sub);
-    if dir.is_dir() {
-        return Some(dir);
-    }
-    assert!(
-        std::env::var_os("CI").is_none(),
-        "sample data `{}` is missing (set GRASP_SAMPLE_DATA); CI requires it",
-        dir.display()
-    );
-    eprintln!(
-        "NOTICE: sample data `{}` is missing (set GRASP_SAMPLE_DATA); test skipped",
-        dir.display()
-    );
-    None
+    grasp_io::sample_data::find(sub)
 }
 
 pub fn write_rgb(path: &Path, w: u32, h: u32, f: impl Fn(u32, u32) -> [u8; 3]) {
