@@ -4,19 +4,23 @@
 -- IoU > t_iou AND angle difference < t_ang (both strict, the rectangle metric), for
 -- t_iou = 0.05, 0.10, …, 0.50 and t_ang = 5°, 10°, …, 50°.
 --
+-- The accuracy rule (schemas/README.md, the trainer's `accuracy` too): accuracy is over the
+-- images whose scene has at least one positive ground-truth rectangle; an image without one
+-- cannot be right or wrong, so it is left out and counted in n_no_positive.
+--
 -- Input: `matches` (the `evaluate` stage: one row per prediction × ground-truth rectangle of
--- its scene; a prediction whose scene has no ground truth has one row with NULL iou, so it
--- counts as an image that never matches).
+-- its scene; a prediction whose scene has no ground truth has one row with NULL iou).
 -- Output: one row per run_id, phase, epoch, checkpoint, subset, t_iou, t_ang with
--- n_images, n_correct and accuracy = n_correct / n_images. The standard cell is
--- (t_iou 0.25, t_ang 30).
+-- n_images (the predicted images with a positive ground truth), n_no_positive (the predicted
+-- images without one, excluded), n_correct and accuracy = n_correct / n_images (NULL when
+-- n_images is 0). The standard cell is (t_iou 0.25, t_ang 30).
 --
 -- How: one pass over `matches` keeps, per image, the best IoU among its ground truths within
--- each of the 10 angle thresholds (m05 … m50); an image is correct at (t_iou, t_ang) iff that
--- maximum exceeds t_iou. A second pass over the images counts the 100 cells at once, and the
--- 100 counts are unfolded into rows. (Written with CASE rather than FILTER: DataFusion 56's
--- grouped aggregates run about twice as fast that way; `sql/heatmap.slt` checks the result
--- and `grasp bench sql` times it.)
+-- each of the 10 angle thresholds (m05 … m50) and its number of ground truths; an image is
+-- correct at (t_iou, t_ang) iff that maximum exceeds t_iou. A second pass over the images
+-- counts the 100 cells at once, and the 100 counts are unfolded into rows. (Written with CASE
+-- rather than FILTER: DataFusion 56's grouped aggregates run about twice as fast that way;
+-- `sql/heatmap.slt` checks the result and `grasp bench sql` times it.)
 WITH per_image AS (
   SELECT
     run_id, phase, epoch, checkpoint, subset, scene_id,
@@ -29,14 +33,16 @@ WITH per_image AS (
     max(CASE WHEN angle_diff_deg < 35 THEN iou END) AS m35,
     max(CASE WHEN angle_diff_deg < 40 THEN iou END) AS m40,
     max(CASE WHEN angle_diff_deg < 45 THEN iou END) AS m45,
-    max(CASE WHEN angle_diff_deg < 50 THEN iou END) AS m50
+    max(CASE WHEN angle_diff_deg < 50 THEN iou END) AS m50,
+    count(iou) AS n_gt
   FROM matches
   GROUP BY run_id, phase, epoch, checkpoint, subset, scene_id
 ),
 counts AS (
   SELECT
     run_id, phase, epoch, checkpoint, subset,
-    count(*) AS n_images,
+    sum(CASE WHEN n_gt > 0 THEN 1 ELSE 0 END) AS n_images,
+    sum(CASE WHEN n_gt > 0 THEN 0 ELSE 1 END) AS n_no_positive,
     -- Cell (i, j) of the grid is element i * 10 + j + 1.
     make_array(
       -- t_iou 0.05, t_ang 5 … 50
@@ -72,11 +78,12 @@ angle_thresholds AS (
 cells AS (
   SELECT
     c.run_id, c.phase, c.epoch, c.checkpoint, c.subset, t.t_iou, a.t_ang, c.n_images,
+    c.n_no_positive,
     array_element(c.n_correct, t.i * 10 + a.j + 1) AS n_correct
   FROM counts c CROSS JOIN iou_thresholds t CROSS JOIN angle_thresholds a
 )
 SELECT
-  run_id, phase, epoch, checkpoint, subset, t_iou, t_ang, n_images, n_correct,
-  CAST(n_correct AS DOUBLE) / n_images AS accuracy
+  run_id, phase, epoch, checkpoint, subset, t_iou, t_ang, n_images, n_no_positive, n_correct,
+  CASE WHEN n_images > 0 THEN CAST(n_correct AS DOUBLE) / n_images END AS accuracy
 FROM cells
 ORDER BY run_id, phase, epoch, checkpoint, subset, t_iou, t_ang

@@ -5,7 +5,9 @@
 -- orientation error at t_iou is the smallest angle difference (degrees, modulo 180°) among
 -- those ground truths. Over the images meeting t_iou: quartiles (linear interpolation,
 -- `percentile_cont`), Tukey whiskers (the most extreme errors within 1.5 IQR of the box), min,
--- max and mean; and the share of all images that meet t_iou (the bars under the violins).
+-- max and mean; and the share of the images that meet t_iou (the bars under the violins).
+-- As for accuracy (schemas/README.md), the images are those whose scene has at least one
+-- positive ground-truth rectangle: n_images counts them, n_no_positive the others (left out).
 -- The violin outline is `violin_density.sql`.
 --
 -- Input: `matches`. Output: one row per run_id, phase, epoch, checkpoint, subset and t_iou;
@@ -14,7 +16,10 @@ WITH iou_thresholds AS (
   SELECT column1 AS t_iou FROM (VALUES (0.05), (0.10), (0.15), (0.20), (0.25), (0.30), (0.35), (0.40), (0.45), (0.50))
 ),
 images AS (
-  SELECT run_id, phase, epoch, checkpoint, subset, count(DISTINCT scene_id) AS n_images
+  SELECT run_id, phase, epoch, checkpoint, subset,
+         count(DISTINCT scene_id) FILTER (WHERE iou IS NOT NULL) AS n_images,
+         count(DISTINCT scene_id) - count(DISTINCT scene_id) FILTER (WHERE iou IS NOT NULL)
+           AS n_no_positive
   FROM matches
   GROUP BY run_id, phase, epoch, checkpoint, subset
 ),
@@ -47,9 +52,9 @@ whiskers AS (
   GROUP BY q.run_id, q.phase, q.epoch, q.checkpoint, q.subset, q.t_iou
 )
 SELECT i.run_id, i.phase, i.epoch, i.checkpoint, i.subset, t.t_iou,
-       i.n_images,
+       i.n_images, i.n_no_positive,
        coalesce(q.n_meeting, 0) AS n_meeting,
-       CAST(coalesce(q.n_meeting, 0) AS DOUBLE) / i.n_images AS share,
+       CAST(coalesce(q.n_meeting, 0) AS DOUBLE) / nullif(i.n_images, 0) AS share,
        q.q1, q.median, q.q3, w.whisker_low, w.whisker_high, q.min_err, q.max_err, q.mean_err
 FROM images i
 CROSS JOIN iou_thresholds t

@@ -44,12 +44,17 @@ query!(
     "closed_loop_summary",
     ["executions", "matches"]
 );
+query!(
+    CLOSED_LOOP_BASELINE,
+    "closed_loop_baseline",
+    ["executions", "grasps"]
+);
 query!(SEARCH_HISTORY, "search_history", ["trials"]);
 query!(SEARCH_IMPORTANCE, "search_importance", ["trials"]);
 query!(SEARCH_SLICES, "search_slices", ["trials"]);
 
 /// Every query file, in report order.
-pub const ALL: [Query; 14] = [
+pub const ALL: [Query; 15] = [
     DATASET_SOURCES,
     GRASP_PARAMS,
     SPLIT_COUNTS,
@@ -59,6 +64,7 @@ pub const ALL: [Query; 14] = [
     VIOLIN_DENSITY,
     BREAKDOWNS,
     BREAKDOWN_SPLITS,
+    CLOSED_LOOP_BASELINE,
     CLOSED_LOOP_SUMMARY,
     CLOSED_LOOP,
     SEARCH_HISTORY,

@@ -192,7 +192,7 @@ fn evaluate_writes_every_prediction_against_every_positive() {
         let (ctx, tables) = grasp_eval::sql::session_for_inputs(&[input]).await.unwrap();
         assert!(tables.contains(MATCHES));
         let sql = format!(
-            "SELECT checkpoint, n_images, n_correct FROM ({}) WHERE t_iou = 0.25 AND t_ang = 30 ORDER BY checkpoint",
+            "SELECT checkpoint, n_images, n_no_positive, n_correct FROM ({}) WHERE t_iou = 0.25 AND t_ang = 30 ORDER BY checkpoint",
             grasp_eval::queries::HEATMAP.sql
         );
         grasp_eval::sql::run_query(&ctx, &sql).await.unwrap()
@@ -203,30 +203,34 @@ fn evaluate_writes_every_prediction_against_every_positive() {
     let rule = SuccessRule::default();
     let rect = |r: &GraspRecord| GraspRect::new(r.x_px, r.y_px, r.width_px, r.jaw_px, r.theta_rad);
     let grasps = fixture_grasps();
-    let correct = |ck: &str| {
-        fixture_predictions()
-            .iter()
-            .filter(|p| p.checkpoint == ck)
-            .filter(|p| {
-                let gts: Vec<GraspRect> = grasps
-                    .iter()
-                    .filter(|g| g.success && g.scene_id == p.scene_id)
-                    .map(rect)
-                    .collect();
-                rule.is_correct(
-                    &GraspRect::new(p.x_px, p.y_px, p.width_px, p.jaw_px, p.theta_rad),
-                    &gts,
-                )
-            })
-            .count()
+    // (images with a positive ground truth, correct ones) per checkpoint: s3 has only a
+    // negative, so it is not scored (schemas/README.md's accuracy rule).
+    let scored = |ck: &str| {
+        let mut n = (0, 0);
+        for p in fixture_predictions().iter().filter(|p| p.checkpoint == ck) {
+            let gts: Vec<GraspRect> = grasps
+                .iter()
+                .filter(|g| g.success && g.scene_id == p.scene_id)
+                .map(rect)
+                .collect();
+            if gts.is_empty() {
+                continue;
+            }
+            n.0 += 1;
+            n.1 += usize::from(rule.is_correct(
+                &GraspRect::new(p.x_px, p.y_px, p.width_px, p.jaw_px, p.theta_rad),
+                &gts,
+            ));
+        }
+        n
     };
-    assert_eq!((correct("first"), correct("last")), (1, 1));
+    assert_eq!((scored("first"), scored("last")), ((2, 1), (2, 1)));
     assert!(
-        text.contains("| first      | 2        | 1         |"),
+        text.contains("| first      | 2        | 0             | 1         |"),
         "{text}"
     );
     assert!(
-        text.contains("| last       | 3        | 1         |"),
+        text.contains("| last       | 2        | 1             | 1         |"),
         "{text}"
     );
 }

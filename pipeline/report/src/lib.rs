@@ -8,6 +8,8 @@
 //!   `report/index.html` with every figure, the SQL that made it in a collapsed `<details>`,
 //!   and `report/figures.json` (the list of figures).
 //!
+//! - [`stats`]: the Wilson score interval of the closed-loop success rates.
+//!
 //! Text is drawn with the embedded `DejaVu Sans` font ([`font`]).
 
 pub mod font;
@@ -15,5 +17,6 @@ pub mod frame;
 pub mod html;
 pub mod plot;
 mod stage;
+pub mod stats;
 
-pub use stage::{FigureEntry, ReportParams, ReportStage};
+pub use stage::{FigureEntry, ReportParams, ReportStage, sample_scenes_sql};

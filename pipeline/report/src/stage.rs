@@ -15,6 +15,7 @@ use crate::plot::{
     self, BarPanel, Bars, CurvePanel, CurveSeries, Figure, Heatmap, HistPanel, Histograms,
     ImageGrid, LearningCurves, Tile, Violin, ViolinColumn,
 };
+use crate::stats;
 
 /// Params of a `report` stage.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
@@ -183,7 +184,10 @@ fn metric_label(metric: &str) -> (&'static str, &'static str) {
         "rmse" => ("RMSE", "RMSE (normalised targets)"),
         "mean_iou" => ("Mean best IoU", "mean IoU (0–1)"),
         "mean_angle_err_deg" => ("Mean angle error", "mean angle error (°)"),
-        "accuracy" => ("Accuracy", "accuracy (share, IoU>0.25 & Δθ<30°)"),
+        "accuracy" => (
+            "Accuracy (labelled images)",
+            "accuracy (share, IoU>0.25 & Δθ<30°)",
+        ),
         _ => ("Other", "value"),
     }
 }
@@ -376,18 +380,21 @@ impl Report {
                         y_label: "scenes (views)".into(),
                         categories: sources.clone(),
                         values: counts("n_scenes"),
+                        ..BarPanel::default()
                     },
                     BarPanel {
                         title: "Objects".into(),
                         y_label: "distinct objects".into(),
                         categories: sources.clone(),
                         values: counts("n_objects"),
+                        ..BarPanel::default()
                     },
                     BarPanel {
                         title: "Positive grasps".into(),
                         y_label: "grasp rectangles (success)".into(),
                         categories: sources,
                         values: counts("n_positive"),
+                        ..BarPanel::default()
                     },
                 ],
             };
@@ -495,7 +502,7 @@ impl Report {
         let ids: BTreeSet<&String> = scenes.iter().collect();
         let list = ids.iter().map(|s| quote(s)).collect::<Vec<_>>().join(", ");
         let sql = format!(
-            "SELECT scene_id, x_px, y_px, width_px, jaw_px, theta_rad\nFROM grasps\nWHERE success AND scene_id IN ({list})\nORDER BY scene_id, grasp_index"
+            "-- DISTINCT: a grasp row that several stages publish is drawn once.\nSELECT DISTINCT scene_id, grasp_index, x_px, y_px, width_px, jaw_px, theta_rad\nFROM grasps\nWHERE success AND scene_id IN ({list})\nORDER BY scene_id, grasp_index"
         );
         let f = self.query(&sql).await?;
         let (id, x, y, w, j, t) = (
@@ -520,19 +527,7 @@ impl Report {
 
     async fn sample_grid(&mut self) -> Result<Block, StageError> {
         let n = self.params.samples;
-        let sql = format!(
-            "-- Up to {n} scenes, taken in turn from each source (by scene_id, a hash: a fair sample).
-WITH ranked AS (
-  SELECT scene_id, source, object_id,
-         row_number() OVER (PARTITION BY source ORDER BY scene_id) AS k
-  FROM scenes
-)
-SELECT r.source, r.object_id, r.scene_id, s.width_px, s.height_px, s.rgb['bytes'] AS png
-FROM ranked r JOIN scenes s ON s.scene_id = r.scene_id
-WHERE r.k <= {n}
-ORDER BY r.k, r.source
-LIMIT {n}"
-        );
+        let sql = sample_scenes_sql(n);
         let f = self.query(&sql).await?;
         let (ids, sources, objects, pngs) = (
             f.str("scene_id"),
@@ -761,6 +756,12 @@ LIMIT {n}"
                             .iter()
                             .map(|&i| (i_imp[i].unwrap_or(0.0) * 1000.0).round() / 1000.0)
                             .collect(),
+                        y_max: Some(1.0),
+                        value_labels: irows
+                            .iter()
+                            .map(|&i| format!("{:.2}", i_imp[i].unwrap_or(0.0)))
+                            .collect(),
+                        ..BarPanel::default()
                     }],
                 };
                 let title = bars.title.clone();
@@ -856,51 +857,155 @@ LIMIT {n}"
 
     // ---------------------------------------------------------------- closed loop
 
-    /// Simulated grasp success: the executed predictions' physical outcome beside their
-    /// rectangle accuracy (`sql/closed_loop_summary.sql`), and the per-scene table.
+    /// Simulated grasp success: the executed predictions' lift rate with its sample size and
+    /// 95 % Wilson interval beside the random-trial baseline of the same scenes
+    /// (`sql/closed_loop_baseline.sql`), their rectangle accuracy (`sql/closed_loop_summary.sql`),
+    /// and the per-scene table.
     async fn closed_loop_section(&mut self) -> Result<Section, StageError> {
         let mut blocks = Vec::new();
-        if self.has(&queries::CLOSED_LOOP_SUMMARY) {
-            let f = self.query(queries::CLOSED_LOOP_SUMMARY.sql).await?;
-            // Short bar labels (the table below has the whole group).
-            let labels: Vec<String> = Group::of_rows(&f)
-                .iter()
-                .map(|g| format!("{} {} · {}", g.phase, g.checkpoint, g.subset))
-                .collect();
-            let pct = |name: &str| -> Vec<f64> {
-                f.f64(name)
-                    .iter()
-                    .map(|v| (v.unwrap_or(0.0) * 1000.0).round() / 10.0)
-                    .collect()
+        let baseline = if self.has(&queries::CLOSED_LOOP_BASELINE) {
+            Some(self.query(queries::CLOSED_LOOP_BASELINE.sql).await?)
+        } else {
+            None
+        };
+        let summary = if self.has(&queries::CLOSED_LOOP_SUMMARY) {
+            Some(self.query(queries::CLOSED_LOOP_SUMMARY.sql).await?)
+        } else {
+            None
+        };
+        let pct = |v: Option<f64>| v.map(|v| (v * 1000.0).round() / 10.0);
+        let rate_label = |k: i64, n: i64| {
+            if n > 0 {
+                format!("{:.0}% ({k}/{n})", 100.0 * k as f64 / n as f64)
+            } else {
+                "none ran".to_owned()
+            }
+        };
+        let mut panels = Vec::new();
+        let mut sql = Vec::new();
+        // The model's lift rate (from either query: both compute it the same way) and the
+        // random-trial baseline beside it.
+        if let Some(f) = baseline.as_ref().or(summary.as_ref()) {
+            let groups = Group::of_rows(f);
+            let (n, k, lo, hi) = (
+                f.i64("n_executed"),
+                f.i64("n_lifted"),
+                f.f64("success_lo"),
+                f.f64("success_hi"),
+            );
+            let mut p = BarPanel {
+                title: "Objects lifted in the simulator (95 % Wilson interval)".into(),
+                y_label: "executed grasps that lifted the object (%)".into(),
+                y_max: Some(100.0),
+                ..BarPanel::default()
             };
+            let base_cols = baseline.as_ref().map(|b| {
+                (
+                    b.i64("n_trials"),
+                    b.i64("n_trials_lifted"),
+                    b.f64("baseline_lo"),
+                    b.f64("baseline_hi"),
+                )
+            });
+            for (i, g) in groups.iter().enumerate() {
+                let (n, k) = (n[i].unwrap_or_default(), k[i].unwrap_or_default());
+                p.categories
+                    .push(format!("{} {} · {}", g.phase, g.checkpoint, g.subset));
+                p.values.push(if n > 0 {
+                    100.0 * k as f64 / n as f64
+                } else {
+                    0.0
+                });
+                p.intervals
+                    .push(lo[i].zip(hi[i]).map(|(a, b)| (a * 100.0, b * 100.0)));
+                p.colours.push(0);
+                p.value_labels.push(rate_label(k, n));
+                if let Some((trials, lifted, b_lo, b_hi)) = &base_cols {
+                    let (bn, bk) = (trials[i].unwrap_or_default(), lifted[i].unwrap_or_default());
+                    p.categories.push("random trials, same scenes".into());
+                    p.values.push(if bn > 0 {
+                        100.0 * bk as f64 / bn as f64
+                    } else {
+                        0.0
+                    });
+                    p.intervals
+                        .push(b_lo[i].zip(b_hi[i]).map(|(a, c)| (a * 100.0, c * 100.0)));
+                    p.colours.push(1);
+                    p.value_labels.push(if bn > 0 {
+                        rate_label(bk, bn)
+                    } else {
+                        "no trials".to_owned()
+                    });
+                }
+            }
+            panels.push(p);
+            if baseline.is_some() {
+                sql.push(shown(&queries::CLOSED_LOOP_BASELINE));
+            }
+        }
+        if let Some(f) = summary.as_ref() {
+            let groups = Group::of_rows(f);
+            let (scored, correct, accuracy) = (
+                f.i64("n_rect_scored"),
+                f.i64("n_rect_correct"),
+                f.f64("rect_accuracy"),
+            );
+            let mut p = BarPanel {
+                title: "Rectangle metric (IoU > 0.25, Δθ < 30°), same predictions".into(),
+                y_label: "labelled images correct (%)".into(),
+                y_max: Some(100.0),
+                ..BarPanel::default()
+            };
+            for (i, g) in groups.iter().enumerate() {
+                let (n, k) = (
+                    scored[i].unwrap_or_default().max(0) as u64,
+                    correct[i].unwrap_or_default().max(0) as u64,
+                );
+                p.categories
+                    .push(format!("{} {} · {}", g.phase, g.checkpoint, g.subset));
+                p.values.push(pct(accuracy[i]).unwrap_or(0.0));
+                p.intervals.push(
+                    stats::wilson_interval(k, n, stats::Z95).map(|(a, b)| (a * 100.0, b * 100.0)),
+                );
+                p.colours.push(2);
+                p.value_labels.push(if n > 0 {
+                    rate_label(k as i64, n as i64)
+                } else {
+                    "no labels".to_owned()
+                });
+            }
+            panels.push(p);
+            sql.push(shown(&queries::CLOSED_LOOP_SUMMARY));
+        }
+        if !panels.is_empty() {
             let bars = Bars {
-                title: "Simulated grasp success (closed loop) vs the rectangle metric".into(),
-                panels: vec![
-                    BarPanel {
-                        title: "Rectangle metric (IoU > 0.25, angle < 30°)".into(),
-                        y_label: "images correct (%)".into(),
-                        categories: labels.clone(),
-                        values: pct("rect_accuracy"),
-                    },
-                    BarPanel {
-                        title: "Physical success in the simulator".into(),
-                        y_label: "executed grasps that lifted the object (%)".into(),
-                        categories: labels,
-                        values: pct("success_rate"),
-                    },
-                ],
+                title: "Simulated grasp success (closed loop) beside the random-trial baseline"
+                    .into(),
+                panels,
             };
             blocks.push(self.chart(
                 "closed-loop",
                 "closed-loop",
                 &bars,
                 "Simulated grasp success",
-                "Each model's top-1 predictions executed by the simulated gripper on their scenes (the execute stage), beside the share of the same predictions that the rectangle metric calls correct.".into(),
-                vec![shown(&queries::CLOSED_LOOP_SUMMARY)],
+                "Left: the share of each model's executed top-1 predictions that lifted the object (blue), beside the share of the random Monte-Carlo grasp trials that labelled the same scenes (orange: the baseline a model must beat); whiskers are 95 % Wilson score intervals, labels give lifted/executed. Right, when an evaluate stage is an input: the rectangle metric of the same predictions, over those whose scene has a positive label (Wilson interval likewise).".into(),
+                sql,
             )?);
+        }
+        match &baseline {
+            Some(f) => blocks.push(Block::Table {
+                caption: "Lift rate and the random-trial baseline per group: sample sizes, 95 % Wilson intervals, and the lift rate over the baseline".into(),
+                html: html::table(f, self.params.table_rows),
+                sql: vec![shown(&queries::CLOSED_LOOP_BASELINE)],
+            }),
+            None => blocks.push(Block::Note(
+                "No grasps table among the inputs: add the label stage of the executed scenes to this report's inputs for the random-trial baseline.".into(),
+            )),
+        }
+        if let Some(f) = &summary {
             blocks.push(Block::Table {
-                caption: "Per group: executed, lifted, rectangle-correct, and where the two verdicts disagree (n_rect_only: a correct rectangle that failed to lift; n_lift_only: lifted although the rectangle is wrong)".into(),
-                html: html::table(&f, self.params.table_rows),
+                caption: "Per group: executed, lifted (with the 95 % Wilson interval), rectangle-scored and correct, and where the two verdicts disagree (n_rect_only: a correct rectangle that failed to lift; n_lift_only: lifted although the rectangle is wrong). n_no_positive and n_not_evaluated: executions the rectangle metric cannot score (no positive label; no matches rows)".into(),
+                html: html::table(f, self.params.table_rows),
                 sql: vec![shown(&queries::CLOSED_LOOP_SUMMARY)],
             });
             let per_scene = self.query(queries::CLOSED_LOOP.sql).await?;
@@ -917,7 +1022,7 @@ LIMIT {n}"
         Ok(Section {
             id: "closed-loop",
             title: "Simulated grasp success",
-            intro: "Predicted grasps executed by the simulated gripper (closed loop): physical success, not only rectangle overlap.".into(),
+            intro: "Predicted grasps executed by the simulated gripper (closed loop): physical success, not only rectangle overlap, with its sample size, a 95 % interval and the random-grasp baseline of the same scenes.".into(),
             blocks,
         })
     }
@@ -929,11 +1034,12 @@ LIMIT {n}"
         // Heatmaps.
         let f = self.query(queries::HEATMAP.sql).await?;
         let groups = Group::of_rows(&f);
-        let (ti, ta, acc, n_img) = (
+        let (ti, ta, acc, n_img, n_none) = (
             f.f64("t_iou"),
             f.i64("t_ang"),
             f.f64("accuracy"),
             f.i64("n_images"),
+            f.i64("n_no_positive"),
         );
         let mut by_group: BTreeMap<Group, Vec<usize>> = BTreeMap::new();
         for (i, g) in groups.iter().enumerate() {
@@ -950,7 +1056,7 @@ LIMIT {n}"
         blocks.push(Block::Heading("Accuracy over the threshold grid".into()));
         for (g, rows) in &by_group {
             let mut grid = vec![vec![None; T_ANG.len()]; T_IOU.len()];
-            let mut n = 0;
+            let (mut n, mut none) = (0, 0);
             for &i in rows {
                 if let (Some(a), Some(b)) = (
                     ti[i].and_then(index),
@@ -959,13 +1065,19 @@ LIMIT {n}"
                     grid[a][b] = acc[i];
                 }
                 n = n_img[i].unwrap_or_default();
+                none = n_none[i].unwrap_or_default();
             }
-            let standard = grid[std_cell.0][std_cell.1].unwrap_or_default();
+            let standard = grid[std_cell.0][std_cell.1]
+                .map_or_else(|| "none".to_owned(), |a| format!("{:.1}%", a * 100.0));
             let fig = Heatmap {
                 title: format!("Accuracy · {}", g.label()),
                 subtitle: format!(
-                    "{n} images · outlined: the standard cell IoU > 0.25, Δθ < 30° = {:.1}%",
-                    standard * 100.0
+                    "{n} images with a positive label{} · outlined: the standard cell IoU > 0.25, Δθ < 30° = {standard}",
+                    if none > 0 {
+                        format!(" ({none} without: excluded)")
+                    } else {
+                        String::new()
+                    }
                 ),
                 t_iou: T_IOU.to_vec(),
                 t_ang: T_ANG.to_vec(),
@@ -978,7 +1090,7 @@ LIMIT {n}"
                 "heatmap",
                 &fig,
                 &title,
-                format!("Share of the {n} images whose top-1 prediction matches some ground truth with IoU > t_iou and angle difference < t_ang."),
+                format!("Share of the {n} images with at least one positive ground-truth grasp whose top-1 prediction matches one with IoU > t_iou and angle difference < t_ang. {none} predicted images whose scene has no positive label are left out: accuracy is over labelled scenes only, as the trainer computes it (schemas/README.md)."),
                 vec![shown(&queries::HEATMAP)],
             )?);
         }
@@ -1067,7 +1179,7 @@ LIMIT {n}"
             let fig = Violin {
                 title: format!("Orientation error · {}", g.label()),
                 subtitle: format!(
-                    "{} images · per threshold, the images whose prediction has IoU > threshold with some ground truth: the smallest angle difference among those",
+                    "{} images with a positive label · per threshold, the images whose prediction has IoU > threshold with some ground truth: the smallest angle difference among those",
                     images.get(&g).copied().unwrap_or_default()
                 ),
                 columns: cols,
@@ -1088,7 +1200,7 @@ LIMIT {n}"
             blocks.push(Block::Heading("Breakdowns".into()));
             blocks.push(Block::Table {
                 caption:
-                    "Accuracy (IoU > 0.25, Δθ < 30°) by source, object and simulated environment"
+                    "Accuracy (IoU > 0.25, Δθ < 30°) by source, object and simulated environment, over the images with a positive label (n_images); n_no_positive: predicted images whose scene has none, left out"
                         .into(),
                 html: html::table(&f, self.params.table_rows),
                 sql: vec![shown(&queries::BREAKDOWNS)],
@@ -1097,7 +1209,7 @@ LIMIT {n}"
         if self.has(&queries::BREAKDOWN_SPLITS) {
             let f = self.query(queries::BREAKDOWN_SPLITS.sql).await?;
             blocks.push(Block::Table {
-                caption: "Accuracy by split scheme and fold".into(),
+                caption: "Accuracy by split scheme and fold (images with a positive label; n_no_positive left out)".into(),
                 html: html::table(&f, self.params.table_rows),
                 sql: vec![shown(&queries::BREAKDOWN_SPLITS)],
             });
@@ -1114,7 +1226,7 @@ LIMIT {n}"
         Ok(Section {
             id: "evaluation",
             title: "Evaluation",
-            intro: "Rectangle-metric evaluation from the matches table (evaluate stage): each top-1 prediction against every ground-truth rectangle of its scene. Simulated grasp success (closed loop) is not part of this report yet.".into(),
+            intro: "Rectangle-metric evaluation from the matches table (evaluate stage): each top-1 prediction against every positive ground-truth rectangle of its scene. Accuracy is over the images whose scene has at least one positive ground-truth grasp; the others are counted apart (n_no_positive), never as wrong: the trainer's validation accuracy follows the same rule. Physical success in the simulator is the closed-loop section.".into(),
             blocks,
         })
     }
@@ -1123,13 +1235,19 @@ LIMIT {n}"
         let n = self.params.overlays;
         let sql = format!(
             "-- Per run and subset, up to {n} predictions of the run's latest epoch, with their best match.
+-- evaluated: whether the evaluate stage took the prediction's run and phase at all; n_gt: the
+-- positive ground-truth rectangles evaluate matched it with (0: none in its inputs).
 WITH latest AS (
   SELECT run_id, max(epoch) AS epoch FROM predictions GROUP BY run_id
 ),
+evaluated AS (
+  SELECT DISTINCT run_id, phase FROM matches
+),
 best AS (
   SELECT run_id, phase, epoch, checkpoint, subset, scene_id,
+         count(iou) AS n_gt,
          max(iou) AS best_iou,
-         first_value(angle_diff_deg ORDER BY iou DESC NULLS LAST) AS angle_err_deg,
+         first_value(angle_diff_deg ORDER BY iou DESC NULLS LAST, angle_diff_deg) AS angle_err_deg,
          coalesce(bool_or(iou > 0.25 AND angle_diff_deg < 30), false) AS correct
   FROM matches
   GROUP BY run_id, phase, epoch, checkpoint, subset, scene_id
@@ -1139,13 +1257,20 @@ picked AS (
          p.x_px, p.y_px, p.width_px, p.jaw_px, p.theta_rad,
          row_number() OVER (PARTITION BY p.run_id, p.subset ORDER BY p.scene_id, p.checkpoint) AS k
   FROM predictions p JOIN latest l ON l.run_id = p.run_id AND l.epoch = p.epoch
+),
+-- One copy of each scene (the label stage publishes the scenes of simulate again).
+scene AS (
+  SELECT scene_id, source, object_id, rgb['bytes'] AS png,
+         row_number() OVER (PARTITION BY scene_id) AS copy
+  FROM scenes
 )
 SELECT pk.run_id, pk.phase, pk.epoch, pk.checkpoint, pk.subset, pk.scene_id,
-       s.source, s.object_id, s.rgb['bytes'] AS png,
+       s.source, s.object_id, s.png,
        pk.x_px, pk.y_px, pk.width_px, pk.jaw_px, pk.theta_rad,
-       b.best_iou, b.angle_err_deg, b.correct
+       e.run_id IS NOT NULL AS evaluated, b.n_gt, b.best_iou, b.angle_err_deg, b.correct
 FROM picked pk
-JOIN scenes s ON s.scene_id = pk.scene_id
+JOIN scene s ON s.scene_id = pk.scene_id AND s.copy = 1
+LEFT JOIN evaluated e ON e.run_id = pk.run_id AND e.phase = pk.phase
 LEFT JOIN best b
   ON b.run_id = pk.run_id AND b.phase = pk.phase AND b.epoch = pk.epoch
  AND b.checkpoint = pk.checkpoint AND b.subset = pk.subset AND b.scene_id = pk.scene_id
@@ -1164,6 +1289,7 @@ ORDER BY pk.run_id, pk.subset, pk.k"
             f.f64("jaw_px"),
             f.f64("theta_rad"),
         );
+        let (evaluated, n_gt) = (f.bool("evaluated"), f.i64("n_gt"));
         let (iou, ang, ok) = (f.f64("best_iou"), f.f64("angle_err_deg"), f.bool("correct"));
         let mut by: BTreeMap<(String, String), Vec<usize>> = BTreeMap::new();
         for (i, g) in groups.iter().enumerate() {
@@ -1174,33 +1300,40 @@ ORDER BY pk.run_id, pk.subset, pk.k"
         let mut blocks = Vec::new();
         for ((run, subset), rows) in by {
             let mut tiles = Vec::new();
+            let mut counts = OverlayCounts::default();
             for &i in &rows {
                 let Some(bytes) = &png[i] else { continue };
                 let image = plot::grid::decode_png(bytes, &ids[i]).map_err(err)?;
-                let verdict = ok[i];
-                let score = match (iou[i], ang[i]) {
-                    (Some(v), Some(a)) => format!(
-                        "IoU {v:.2} · Δθ {a:.0}° · {}",
-                        if verdict == Some(true) {
-                            "correct"
-                        } else {
-                            "wrong"
-                        }
-                    ),
-                    _ => "no ground truth".to_owned(),
+                let rects = gt.get(&ids[i]).cloned().unwrap_or_default();
+                let pred = GraspRect {
+                    x_px: x[i].unwrap_or_default(),
+                    y_px: y[i].unwrap_or_default(),
+                    width_px: w[i].unwrap_or_default(),
+                    jaw_px: j[i].unwrap_or_default(),
+                    theta_rad: t[i].unwrap_or_default(),
                 };
+                let verdict = Verdict::of(
+                    evaluated[i].unwrap_or(false),
+                    n_gt[i],
+                    iou[i],
+                    ang[i],
+                    ok[i],
+                    &groups[i].phase,
+                    !rects.is_empty(),
+                );
+                counts.add(&verdict);
+                let scale = f64::from(self.params.tile_px)
+                    / f64::from(image.width().max(image.height()).max(1));
                 tiles.push(Tile {
-                    label: vec![format!("{} · {}", src[i], obj[i]), score],
+                    label: vec![
+                        format!("{} · {}", src[i], obj[i]),
+                        verdict.caption(),
+                        prediction_caption(&pred, scale),
+                    ],
                     image,
-                    gt: gt.get(&ids[i]).cloned().unwrap_or_default(),
-                    preds: vec![GraspRect {
-                        x_px: x[i].unwrap_or_default(),
-                        y_px: y[i].unwrap_or_default(),
-                        width_px: w[i].unwrap_or_default(),
-                        jaw_px: j[i].unwrap_or_default(),
-                        theta_rad: t[i].unwrap_or_default(),
-                    }],
-                    verdict: gt.contains_key(&ids[i]).then_some(verdict.unwrap_or(false)),
+                    gt: rects,
+                    preds: vec![pred],
+                    verdict: verdict.correct(),
                 });
             }
             if tiles.is_empty() {
@@ -1224,10 +1357,235 @@ ORDER BY pk.run_id, pk.subset, pk.k"
                 "evaluation",
                 "overlay",
                 &grid,
-                format!("{subset} images: ground truth green, the top-1 prediction red with its finger pads blue; frame green when correct (IoU > 0.25, Δθ < 30°)."),
+                format!(
+                    "{subset} images: positive ground truth (from grasps) green, the top-1 prediction red with its finger pads blue; frame green when correct (IoU > 0.25, Δθ < 30°), red when wrong, none when not scored. {} A prediction whose width or jaw is under {} tile pixels is drawn at that size, dashed, with a ring and a cross on its centre; the third line gives its real size.",
+                    counts.sentence(&g.phase),
+                    plot::grid::MIN_VISIBLE_PX
+                ),
                 shown_sql,
             )?);
         }
         Ok(blocks)
+    }
+}
+
+/// What the rectangle metric says about one overlay tile, and why when it says nothing.
+#[derive(Debug, Clone, PartialEq)]
+enum Verdict {
+    /// Scored against the positive ground truth of `matches`.
+    Scored {
+        iou: f64,
+        angle_deg: f64,
+        correct: bool,
+    },
+    /// The evaluate stage did not take this run and phase: no `matches` rows at all.
+    NotEvaluated { phase: String },
+    /// Evaluated, but `matches` has no positive ground truth for the scene although `grasps`
+    /// has (drawn): the evaluate stage lacked the stage that labels it.
+    GroundTruthNotInEvaluate,
+    /// Evaluated, and the scene has no positive ground-truth rectangle anywhere.
+    NoPositive,
+}
+
+impl Verdict {
+    fn of(
+        evaluated: bool,
+        n_gt: Option<i64>,
+        iou: Option<f64>,
+        angle_deg: Option<f64>,
+        correct: Option<bool>,
+        phase: &str,
+        gt_drawn: bool,
+    ) -> Verdict {
+        match (evaluated, n_gt, iou, angle_deg) {
+            (true, Some(n), Some(iou), Some(angle_deg)) if n > 0 => Verdict::Scored {
+                iou,
+                angle_deg,
+                correct: correct.unwrap_or(false),
+            },
+            (false, _, _, _) => Verdict::NotEvaluated {
+                phase: phase.to_owned(),
+            },
+            _ if gt_drawn => Verdict::GroundTruthNotInEvaluate,
+            _ => Verdict::NoPositive,
+        }
+    }
+
+    /// The tile's frame: green or red when scored, none otherwise.
+    fn correct(&self) -> Option<bool> {
+        match self {
+            Verdict::Scored { correct, .. } => Some(*correct),
+            _ => None,
+        }
+    }
+
+    /// The second line under a tile (short: it fits a 256 px tile).
+    fn caption(&self) -> String {
+        match self {
+            Verdict::Scored {
+                iou,
+                angle_deg,
+                correct,
+            } => format!(
+                "IoU {iou:.2} · Δθ {angle_deg:.0}° · {}",
+                if *correct { "correct" } else { "wrong" }
+            ),
+            Verdict::NotEvaluated { phase } => format!("no matches: {phase} not evaluated"),
+            Verdict::GroundTruthNotInEvaluate => "not scored: GT not in evaluate".to_owned(),
+            Verdict::NoPositive => "no positive ground truth".to_owned(),
+        }
+    }
+}
+
+/// The third line under a tile: the prediction's size, and whether it is drawn enlarged.
+fn prediction_caption(pred: &GraspRect, scale: f64) -> String {
+    if plot::grid::visible(pred, scale).1 {
+        format!(
+            "width {:.1} px, jaw {:.1} px (enlarged)",
+            pred.width_px, pred.jaw_px
+        )
+    } else {
+        format!(
+            "prediction width {:.0} px · jaw {:.0} px",
+            pred.width_px, pred.jaw_px
+        )
+    }
+}
+
+/// How many tiles of a grid are in each [`Verdict`] case, for the caption.
+#[derive(Debug, Default)]
+struct OverlayCounts {
+    scored: usize,
+    not_evaluated: usize,
+    gt_not_in_evaluate: usize,
+    no_positive: usize,
+}
+
+impl OverlayCounts {
+    fn add(&mut self, v: &Verdict) {
+        match v {
+            Verdict::Scored { .. } => self.scored += 1,
+            Verdict::NotEvaluated { .. } => self.not_evaluated += 1,
+            Verdict::GroundTruthNotInEvaluate => self.gt_not_in_evaluate += 1,
+            Verdict::NoPositive => self.no_positive += 1,
+        }
+    }
+
+    fn sentence(&self, phase: &str) -> String {
+        let mut parts = vec![format!("{} scored", self.scored)];
+        if self.not_evaluated > 0 {
+            parts.push(format!(
+                "{} not scored because the evaluate stage did not take phase `{phase}` as input (no matches rows; add that train stage to evaluate's inputs)",
+                self.not_evaluated
+            ));
+        }
+        if self.gt_not_in_evaluate > 0 {
+            parts.push(format!(
+                "{} not scored because the evaluate stage's inputs lack the stage that labels the scene (its ground truth, drawn, comes from another input of this report)",
+                self.gt_not_in_evaluate
+            ));
+        }
+        if self.no_positive > 0 {
+            parts.push(format!(
+                "{} not scored because the scene has no positive ground-truth grasp (excluded from accuracy, as everywhere in this report)",
+                self.no_positive
+            ));
+        }
+        format!("Tiles: {}.", parts.join("; "))
+    }
+}
+
+/// The dataset card's sample query: up to `n` distinct scenes (one copy each, however many
+/// stages publish a scene), in turn from each source, with their PNG.
+pub fn sample_scenes_sql(n: usize) -> String {
+    format!(
+        "-- Up to {n} distinct scenes, taken in turn from each source (by scene_id, a hash: a fair
+-- sample). A scene that several stages publish (simulate, then label) is one scene.
+WITH s AS (
+  SELECT scene_id, min(source) AS source, min(object_id) AS object_id
+  FROM scenes
+  GROUP BY scene_id
+),
+ranked AS (
+  SELECT scene_id, source, object_id,
+         row_number() OVER (PARTITION BY source ORDER BY scene_id) AS k
+  FROM s
+),
+picked AS (
+  SELECT scene_id, source, object_id, k FROM ranked WHERE k <= {n}
+),
+copies AS (
+  SELECT sc.scene_id, sc.width_px, sc.height_px, sc.rgb['bytes'] AS png,
+         row_number() OVER (PARTITION BY sc.scene_id) AS copy
+  FROM scenes sc JOIN picked p ON p.scene_id = sc.scene_id
+)
+SELECT p.source, p.object_id, p.scene_id, c.width_px, c.height_px, c.png
+FROM picked p JOIN copies c ON c.scene_id = p.scene_id AND c.copy = 1
+ORDER BY p.k, p.source
+LIMIT {n}"
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn overlay_verdicts_say_what_is_missing() {
+        let scored = Verdict::of(
+            true,
+            Some(2),
+            Some(0.4),
+            Some(12.0),
+            Some(true),
+            "full",
+            true,
+        );
+        assert_eq!(scored.correct(), Some(true));
+        assert_eq!(scored.caption(), "IoU 0.40 · Δθ 12° · correct");
+        // The phase was not an input of evaluate: no frame, and the caption says so, although
+        // the ground truth is drawn.
+        let not = Verdict::of(false, None, None, None, None, "head", true);
+        assert_eq!(not.correct(), None);
+        assert_eq!(not.caption(), "no matches: head not evaluated");
+        // Evaluated, no positive in matches, but grasps has one: evaluate lacked the labels.
+        let lacking = Verdict::of(true, Some(0), None, None, Some(false), "full", true);
+        assert_eq!(lacking, Verdict::GroundTruthNotInEvaluate);
+        assert_eq!(lacking.correct(), None);
+        // No positive anywhere.
+        let none = Verdict::of(true, Some(0), None, None, Some(false), "full", false);
+        assert_eq!(none, Verdict::NoPositive);
+        assert_eq!(none.caption(), "no positive ground truth");
+        let mut c = OverlayCounts::default();
+        for v in [&scored, &not, &not, &none] {
+            c.add(v);
+        }
+        let text = c.sentence("head");
+        assert!(
+            text.starts_with(
+                "Tiles: 1 scored; 2 not scored because the evaluate stage did not take phase `head`"
+            ),
+            "{text}"
+        );
+        assert!(
+            text.contains("1 not scored because the scene has no positive"),
+            "{text}"
+        );
+        // Every caption line fits a 256 px tile (37 characters).
+        for v in [scored, not, lacking, none] {
+            assert!(v.caption().chars().count() <= 37, "{}", v.caption());
+        }
+    }
+
+    #[test]
+    fn zero_width_predictions_say_so() {
+        let zero = GraspRect::new(10.0, 10.0, 0.0, 0.0, 0.0);
+        let text = prediction_caption(&zero, 0.25);
+        assert_eq!(text, "width 0.0 px, jaw 0.0 px (enlarged)");
+        let fine = GraspRect::new(10.0, 10.0, 80.0, 40.0, 0.0);
+        assert_eq!(
+            prediction_caption(&fine, 0.25),
+            "prediction width 80 px · jaw 40 px"
+        );
     }
 }

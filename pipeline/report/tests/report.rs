@@ -26,6 +26,9 @@ fn sample_data() -> Option<PathBuf> {
 struct FakeTrainParams {
     #[serde(default)]
     seed: u64,
+    /// The run id of the predictions and metrics (default `fake-run`).
+    #[serde(default)]
+    run: Option<String>,
 }
 
 /// A stand-in for the train stage: per scene of fold 0 (train or val), a prediction at each
@@ -42,6 +45,7 @@ impl StageKind for FakeTrain {
     }
     fn run(&self, p: &FakeTrainParams, ctx: &StageContext) -> Result<(), StageError> {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(p.seed);
+        let run_id = p.run.clone().unwrap_or_else(|| "fake-run".into());
         let mut scenes: Vec<(String, u32, u32)> = Vec::new();
         for dir in ctx.input_tables(Table::Scenes) {
             let rows: Vec<SceneRecord> = grasp_io::read_records(&dir)?;
@@ -92,7 +96,7 @@ impl StageKind for FakeTrain {
                 };
                 let mut noise = |s: f64| (rng.random::<f64>() * 2.0 - 1.0) * s;
                 preds.push(PredictionRecord {
-                    run_id: "fake-run".into(),
+                    run_id: run_id.clone(),
                     phase: phase.into(),
                     epoch,
                     checkpoint: checkpoint.into(),
@@ -119,7 +123,7 @@ impl StageKind for FakeTrain {
                 let e = f64::from(epoch);
                 let mse = 0.5 * (-0.3 * e).exp() + gap * 0.5 + 0.02;
                 metrics.push(MetricRecord {
-                    run_id: "fake-run".into(),
+                    run_id: run_id.clone(),
                     phase: phase.into(),
                     epoch,
                     subset: subset.into(),
@@ -207,6 +211,50 @@ impl StageKind for FakeExecute {
     }
 }
 
+/// A stand-in for the label stage: publishes its input's scenes again (as `label` does with
+/// the scenes of `simulate`) and four random-grasp trials per scene (`sim_trial`), the first
+/// lifted, so the random-trial baseline is 25 %.
+struct FakeLabel;
+
+impl StageKind for FakeLabel {
+    type Params = FakeTrainParams;
+    const KIND: &'static str = "fake_label";
+    fn describe(&self) -> &'static str {
+        "test: scenes again and trial grasps"
+    }
+    fn run(&self, _: &FakeTrainParams, ctx: &StageContext) -> Result<(), StageError> {
+        let mut scenes = Vec::new();
+        for dir in ctx.input_tables(Table::Scenes) {
+            scenes.extend(grasp_io::read_records::<SceneRecord>(&dir)?);
+        }
+        let trials: Vec<GraspRecord> = scenes
+            .iter()
+            .flat_map(|s| {
+                (0..4u32).map(|k| GraspRecord {
+                    scene_id: s.scene_id.clone(),
+                    grasp_index: 10_000 + k,
+                    x_px: f64::from(s.width_px) / 2.0,
+                    y_px: f64::from(s.height_px) / 2.0,
+                    width_px: 40.0,
+                    jaw_px: 12.0,
+                    theta_rad: 0.3 * f64::from(k),
+                    success: k == 0,
+                    label_source: "sim_trial".into(),
+                    score: None,
+                    trial: None,
+                })
+            })
+            .collect();
+        let mut w = ctx.writer(Table::Scenes)?;
+        w.write_records(&scenes)?;
+        w.finish()?;
+        let mut w = ctx.writer(Table::Grasps)?;
+        w.write_records(&trials)?;
+        w.finish()?;
+        Ok(())
+    }
+}
+
 /// A stand-in for a search stage: a `trials` table of a 2-parameter study with complete, pruned
 /// and failed trials (objective = 1 − (log10 lr + 3.5)² − dropout).
 struct FakeSearch;
@@ -273,6 +321,7 @@ fn registry() -> Registry {
         .register(grasp_ingest::stage::SplitStage)
         .register(FakeTrain)
         .register(FakeExecute)
+        .register(FakeLabel)
         .register(EvaluateStage)
         .register(ReportStage);
     r
@@ -376,12 +425,14 @@ stages:
   graspnet: {{ kind: ingest, params: {{ format: graspnet, root: {d}/graspnet/doc/example_data, batch_size: 4 }} }}
   splits: {{ kind: split, inputs: [jacquard, cornell, graspnet], params: {{ scheme: object_wise, k: 2, seed: 7 }} }}
   train: {{ kind: fake_train, inputs: [jacquard, cornell, graspnet, splits], params: {{ seed: 3 }} }}
+  other: {{ kind: fake_train, inputs: [jacquard, splits], params: {{ seed: 4, run: other-run }} }}
+  label: {{ kind: fake_label, inputs: [jacquard] }}
   evaluate: {{ kind: evaluate, inputs: [train, jacquard] }}
   execute: {{ kind: fake_execute, inputs: [train, jacquard] }}
   tune: {{ kind: fake_search }}
   report:
     kind: report
-    inputs: [jacquard, cornell, graspnet, splits, train, evaluate, execute, tune]
+    inputs: [jacquard, cornell, graspnet, splits, train, other, label, evaluate, execute, tune]
     params: {{ title: Report test, samples: 8, overlays: 8, tile_px: 192 }}
 ",
         d = data.display()
@@ -404,12 +455,14 @@ stages:
     assert_eq!(count("data", "sources"), 1, "{kinds:?}");
     assert_eq!(count("data", "grasp-params"), 1);
     assert_eq!(count("data", "samples"), 1);
-    assert_eq!(count("training", "curves"), 1);
+    // fake-run and other-run.
+    assert_eq!(count("training", "curves"), 2);
     // 3 checkpoints × {train, val} (object-wise fold 0 of 2 puts every source's objects in both).
     let groups = count("evaluation", "heatmap");
     assert!((4..=6).contains(&groups), "{kinds:?}");
     assert_eq!(count("evaluation", "violin"), groups);
-    assert_eq!(count("evaluation", "overlay"), 2, "{kinds:?}");
+    // Both runs × {train, val}: other-run's too, although evaluate did not take it.
+    assert_eq!(count("evaluation", "overlay"), 4, "{kinds:?}");
     assert_eq!(count("closed-loop", "closed-loop"), 1, "{kinds:?}");
     assert_eq!(count("search", "search-history"), 1, "{kinds:?}");
     assert_eq!(count("search", "search-importance"), 1, "{kinds:?}");
@@ -430,12 +483,62 @@ stages:
             q.file
         );
     }
-    // The breakdown lists the three sources... only jacquard has ground truth, but predictions
-    // on the unlabelled Cornell and GraspNet scenes are counted (and wrong).
+    // The breakdown lists the three sources; only jacquard has ground truth: the predictions
+    // on the unlabelled Cornell and GraspNet scenes are not scored (n_images 0, n_no_positive
+    // > 0, no accuracy), never counted as wrong.
+    let cornell = html
+        .split("<td class=\"t\">source</td><td class=\"t\">cornell</td>")
+        .nth(1)
+        .expect("breakdown by source");
+    let cells: Vec<&str> = cornell
+        .split("</tr>")
+        .next()
+        .unwrap()
+        .split("<td>")
+        .skip(1)
+        .map(|c| c.trim_end_matches("</td>"))
+        .collect();
+    assert_eq!(cells[0], "0", "n_images of cornell: {cells:?}");
+    assert_ne!(cells[1], "0", "n_no_positive of cornell: {cells:?}");
+    assert_eq!(cells[3], "NULL", "accuracy of cornell: {cells:?}");
+    // The dataset card counts the 18 Jacquard views once, although the label stage publishes
+    // them again, and its grasps count once each: 2172 dataset rectangles + 4 trials a view.
     assert!(
-        html.contains("<td class=\"t\">source</td><td class=\"t\">cornell</td>"),
-        "breakdown by source"
+        html.contains("<td class=\"t\">jacquard</td><td>18</td>"),
+        "jacquard counted once"
     );
+    assert!(html.contains(&format!("<td>{}</td>", 2172 + 4 * 18)));
+    // Overlays: other-run's tiles say that evaluate did not take it; their ground truth is drawn.
+    assert!(html.contains("not scored because the evaluate stage did not take phase `full`"));
+    // Closed loop: the sample size, the Wilson interval and the random-trial baseline (1 in 4).
+    assert!(html.contains("SQL: sql/closed_loop_baseline.sql"));
+    assert!(html.contains("<th>baseline_rate</th>") && html.contains("<th>success_lo</th>"));
+    assert!(
+        html.contains("<td>0.250</td>"),
+        "the baseline of 1 lifted trial in 4"
+    );
+    // The samples are distinct scenes.
+    let inputs: Vec<grasp_engine::InputOutput> = ["jacquard", "cornell", "graspnet", "label"]
+        .iter()
+        .map(|s| grasp_engine::InputOutput {
+            stage: (*s).into(),
+            kind: "ingest".into(),
+            dir: output_dir(&plan, s),
+            manifest: plan.workspace.read_manifest(s).unwrap().unwrap(),
+        })
+        .collect();
+    let ids = tokio::runtime::Runtime::new().unwrap().block_on(async {
+        let (ctx, _) = grasp_eval::sql::session_for_inputs(&inputs).await.unwrap();
+        let sql = format!(
+            "SELECT scene_id FROM ({})",
+            grasp_report::sample_scenes_sql(40)
+        );
+        grasp_report::frame::Frame::new(grasp_eval::sql::run_query(&ctx, &sql).await.unwrap())
+            .str("scene_id")
+    });
+    let distinct: std::collections::BTreeSet<&String> = ids.iter().collect();
+    assert_eq!(ids.len(), distinct.len(), "{ids:?}");
+    assert!(ids.len() >= 20, "{} samples", ids.len());
     // The fake model gets better from checkpoint to checkpoint at the standard cell.
     let m = plan.workspace.read_manifest("evaluate").unwrap().unwrap();
     let input = grasp_engine::InputOutput {

@@ -136,4 +136,17 @@ const CONVENTIONS: &str = "## Conventions
   y down, z forward, metres) to the world frame.
 - **Ids.** `scene_id` is the hex of a BLAKE3 hash of the view's content-defining parameters
   (source, original path or simulator parameters and seed), so it is stable across runs.
+- **Rectangle accuracy.** A top-1 prediction is correct when it matches some positive
+  (`success = true`) ground-truth rectangle of its scene with IoU > 0.25 and an angle
+  difference < 30°, both strict (`grasp_geom::SuccessRule`). Accuracy is the share of correct
+  predictions over the images whose scene has at least one positive ground-truth grasp; an
+  image without one is neither right nor wrong: it is left out of accuracy (and of mean IoU
+  and mean angle error) and reported as a count of scenes without a positive label
+  (`n_no_positive`). The trainer's `metrics.accuracy` and the report's queries
+  (`sql/heatmap.sql`, `breakdowns.sql`, `breakdown_splits.sql`, `violin.sql`,
+  `closed_loop_summary.sql`) all follow this rule.
+- **Closed-loop success.** The share of executed predictions that lifted their object, given
+  with its sample size and 95 % Wilson score interval, beside the same share for the random
+  Monte-Carlo trials (`label_source = sim_trial`) of the same scenes as the baseline
+  (`sql/closed_loop_baseline.sql`).
 ";

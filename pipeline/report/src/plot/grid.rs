@@ -1,6 +1,8 @@
 //! Image grids with grasp rectangles drawn over them: the dataset card's sample grid and the
 //! prediction overlays. Ground truth green, predictions red, the predicted finger pads'
 //! projection (the two rectangle sides across the opening axis, where the pads close) blue.
+//! A prediction too small to see at the tile's scale (e.g. a collapsed regressor's zero width)
+//! is drawn at a minimum visible size, dashed, with a ring and a cross on its centre.
 
 use std::path::Path;
 
@@ -20,7 +22,7 @@ pub const PAD_COLOUR: RGBColor = RGBColor(30, 90, 255);
 #[derive(Debug, Clone)]
 pub struct Tile {
     pub image: RgbImage,
-    /// Up to two lines under the image.
+    /// Up to three lines under the image.
     pub label: Vec<String>,
     pub gt: Vec<GraspRect>,
     pub preds: Vec<GraspRect>,
@@ -40,7 +42,31 @@ pub struct ImageGrid {
 
 const PAD: u32 = 10;
 const HEADER: u32 = 64;
-const LABEL: u32 = 40;
+const LABEL: u32 = 58;
+/// Lines of a tile's label.
+const LABEL_LINES: usize = 3;
+/// The smallest drawn width and jaw of a prediction, tile pixels.
+pub const MIN_VISIBLE_PX: f64 = 8.0;
+
+/// The rectangle drawn for `r` on a tile of `scale` (tile pixels per image pixel): `r` itself,
+/// or, when its width or jaw would be under [`MIN_VISIBLE_PX`] on the tile, `r` grown to that
+/// size about its centre; the flag says it was grown (drawn dashed, with a centre marker).
+pub fn visible(r: &GraspRect, scale: f64) -> (GraspRect, bool) {
+    let min = MIN_VISIBLE_PX / scale.max(1e-9);
+    let finite = |v: f64| if v.is_finite() { v.abs() } else { 0.0 };
+    let (w, j) = (finite(r.width_px), finite(r.jaw_px));
+    if w >= min && j >= min {
+        return (*r, false);
+    }
+    (
+        GraspRect {
+            width_px: w.max(min),
+            jaw_px: j.max(min),
+            ..*r
+        },
+        true,
+    )
+}
 
 fn to_px(r: &GraspRect, scale: f64, ox: i32, oy: i32) -> Vec<(i32, i32)> {
     r.corners()
@@ -127,16 +153,44 @@ impl ImageGrid {
                         .map_err(err)?;
                 }
                 for g in &t.preds {
-                    let p = local(g);
+                    let (drawn, grown) = visible(g, scale);
+                    let p = local(&drawn);
                     let mut closed = p.clone();
                     closed.push(p[0]);
-                    area.draw(&PathElement::new(closed, PRED_COLOUR.stroke_width(3)))
+                    if grown {
+                        area.draw(&plotters::element::DashedPathElement::new(
+                            closed,
+                            4,
+                            3,
+                            PRED_COLOUR.stroke_width(2),
+                        ))
                         .map_err(de)
                         .map_err(err)?;
+                        let c = (
+                            (g.x_px * scale).round() as i32,
+                            (g.y_px * scale).round() as i32,
+                        );
+                        let r = MIN_VISIBLE_PX as i32;
+                        area.draw(&Circle::new(c, r, PRED_COLOUR.stroke_width(2)))
+                            .map_err(de)
+                            .map_err(err)?;
+                        for (a, b) in [((-r, -r), (r, r)), ((-r, r), (r, -r))] {
+                            area.draw(&PathElement::new(
+                                vec![(c.0 + a.0, c.1 + a.1), (c.0 + b.0, c.1 + b.1)],
+                                PRED_COLOUR.stroke_width(2),
+                            ))
+                            .map_err(de)
+                            .map_err(err)?;
+                        }
+                    } else {
+                        area.draw(&PathElement::new(closed, PRED_COLOUR.stroke_width(3)))
+                            .map_err(de)
+                            .map_err(err)?;
+                    }
                     for (a, b) in [(1, 2), (3, 0)] {
                         area.draw(&PathElement::new(
                             vec![p[a], p[b]],
-                            PAD_COLOUR.stroke_width(4),
+                            PAD_COLOUR.stroke_width(if grown { 2 } else { 4 }),
                         ))
                         .map_err(de)
                         .map_err(err)?;
@@ -151,7 +205,7 @@ impl ImageGrid {
                     .map_err(de)
                     .map_err(err)?;
                 }
-                for (i, line) in t.label.iter().take(2).enumerate() {
+                for (i, line) in t.label.iter().take(LABEL_LINES).enumerate() {
                     root.draw(&Text::new(
                         fit(line, (self.tile_px as usize) * 10 / 68),
                         (ox, oy + th as i32 + 4 + 17 * i as i32),
@@ -192,4 +246,55 @@ pub fn decode_png(bytes: &[u8], what: &str) -> Result<RgbImage, PlotError> {
             what: what.to_owned(),
             source,
         })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tiny_predictions_are_grown_to_a_visible_size() {
+        let zero = GraspRect::new(50.0, 40.0, 0.0, 0.0, 0.3);
+        let (d, grown) = visible(&zero, 0.5);
+        assert!(grown);
+        // 8 tile px at 0.5 tile px per image px: 16 image px, centre and angle kept.
+        assert!((d.width_px - 16.0).abs() < 1e-9 && (d.jaw_px - 16.0).abs() < 1e-9);
+        assert_eq!((d.x_px, d.y_px, d.theta_rad), (50.0, 40.0, zero.theta_rad));
+        let big = GraspRect::new(50.0, 40.0, 60.0, 20.0, 0.3);
+        assert_eq!(visible(&big, 0.5), (big, false));
+        // Only the small side grows.
+        let thin = GraspRect::new(50.0, 40.0, 60.0, 2.0, 0.0);
+        let (d, grown) = visible(&thin, 1.0);
+        assert!(grown && d.width_px == 60.0 && d.jaw_px == 8.0);
+    }
+
+    fn red_pixels(preds: Vec<GraspRect>) -> usize {
+        let grid = ImageGrid {
+            title: "t".into(),
+            tiles: vec![Tile {
+                image: RgbImage::from_pixel(200, 100, image::Rgb([120, 120, 120])),
+                label: vec!["a".into(), "b".into(), "width 0 px".into()],
+                gt: Vec::new(),
+                preds,
+                verdict: None,
+            }],
+            tile_px: 200,
+            columns: 1,
+        };
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("g.png");
+        grid.write_png(&path).unwrap();
+        let img = image::open(&path).unwrap().to_rgb8();
+        // Below the legend, inside the tile.
+        img.enumerate_pixels()
+            .filter(|(_, y, p)| *y > HEADER && p.0 == [PRED_COLOUR.0, PRED_COLOUR.1, PRED_COLOUR.2])
+            .count()
+    }
+
+    #[test]
+    fn a_zero_width_prediction_is_drawn() {
+        assert_eq!(red_pixels(Vec::new()), 0);
+        let n = red_pixels(vec![GraspRect::new(100.0, 50.0, 0.0, 0.0, 0.0)]);
+        assert!(n > 40, "{n} red pixels for a zero-width prediction");
+    }
 }
