@@ -1,8 +1,10 @@
 # The reference study's configuration, for real results: ResNet-50 at 224×224, thousands of
 # simulated Mars scenes labelled by gripper trials, the three-phase transfer-learning schedule
 # (head only on public data → whole network → fine-tune on the simulated planetary data), a
-# hyper-parameter search for the fine-tuning phase, evaluation (rectangle metric and closed
-# loop in the simulator) and a report. Run from the repository root, in a release build:
+# hyper-parameter search for the fine-tuning phase (`tune`: TPE over the learning rate,
+# optimiser, dropout and batch size; `finetune` starts from its best trial), evaluation
+# (rectangle metric and closed loop in the simulator) and a report. Run from the repository
+# root, in a release build:
 #
 #     cargo run --release -p grasp-cli -- run data/pipelines/reference.yaml
 #     cargo run --release -p grasp-cli -- status data/pipelines/reference.yaml
@@ -10,11 +12,16 @@
 # Before you run it:
 # - Point the `root:` of the ingest stages at the full datasets (Jacquard, Cornell, GraspNet-1B);
 #   the paths below are the sample data beside the repository, which only checks the wiring.
-# - The reference started from ImageNet weights: download torchvision's ResNet-50 weights
-#   (resnet50-0676ba61.pth, or a safetensors conversion) and uncomment `weights:` in `head`.
-#   Without them the backbone starts from the standard random initialisation (the log says so).
-# - Cost on a 2-core machine: the simulation and labelling take hours, training days; the
-#   shardable stages (simulate, label, augment) split over machines with `--shard I/N`.
+# - The reference started from ImageNet weights, and phase 1 (`head`) trains the head on a
+#   frozen backbone, which needs them: put torchvision's ResNet-50 ImageNet weights at
+#   `weights/resnet50-imagenet.safetensors` in the repository root (resnet50-0676ba61.pth
+#   converted to safetensors; or keep the .pth and change the `weights:` line of `head` to its
+#   name). They cannot be downloaded by the pipeline. Until the file is there, `grasp status`
+#   shows `head` and everything after it as missing, and `grasp run` stops at `head` naming
+#   the file; the other stages run.
+# - Cost on a 2-core machine: the simulation and labelling take hours, training days (the
+#   search trains `n_trials` short fine-tuning runs); the shardable stages (simulate, label,
+#   augment) split over machines with `--shard I/N`.
 #
 # Paths are relative to this file.
 workspace: ../../runs/reference
@@ -75,42 +82,67 @@ stages:
     params: { scheme: object_wise, k: 5, seed: 2024 }
 
   # ---------------------------------------------------------------- training, three phases
+  # `&resnet50` holds the params the phases share (defined where `head` merges it); each
+  # phase adds how it starts: `head` the ImageNet weights under a frozen backbone, the others
+  # `init_from` the phase before (weights and init_from exclude each other).
   head:
     kind: train
     inputs: [jacquard, cornell, graspnet, public_splits]
-    description: Phase 1, frozen backbone, the head on public data.
-    params: &resnet50
-      arch: resnet50
-      input: rgb
-      image_size: 224
-      head_hidden: 1024
-      dropout: 0.2
+    description: Phase 1, the head on public data over the frozen ImageNet backbone.
+    params:
+      <<: &resnet50
+        arch: resnet50
+        input: rgb
+        image_size: 224
+        head_hidden: 1024
+        dropout: 0.2
+        optimizer: { kind: sgd, lr: 0.01, momentum: 0.9, weight_decay: 0.0001 }
+        batch_size: 32
+        epochs: 30
+        plateau: { factor: 0.1, patience: 3, min_lr: 1.0e-7 }
+        early_stopping_patience: 5
+        split: { scheme: object_wise_5fold, fold: 0 }
+        seed: 2024
       freeze: backbone
-      # weights: ../weights/resnet50-0676ba61.pth
-      optimizer: { kind: sgd, lr: 0.01, momentum: 0.9, weight_decay: 0.0001 }
-      batch_size: 32
-      epochs: 30
-      plateau: { factor: 0.1, patience: 3, min_lr: 1.0e-7 }
-      early_stopping_patience: 5
-      split: { scheme: object_wise_5fold, fold: 0 }
-      seed: 2024
+      weights: ../../weights/resnet50-imagenet.safetensors
   full:
     kind: train
     inputs: [head, jacquard, cornell, graspnet, public_splits]
     description: Phase 2, the whole network from phase 1's best model.
     params:
       <<: *resnet50
-      freeze: none
       init_from: head
       optimizer: { kind: adam, lr: 0.0001 }
+  tune:
+    kind: search
+    inputs: [full, label, sim_splits]
+    description: Hyper-parameter search for the fine-tuning phase (TPE, median pruning); resumes from its trials table.
+    params:
+      train:
+        <<: *resnet50
+        init_from: full
+        optimizer: { kind: adam, lr: 0.00005 }
+        epochs: 10
+        early_stopping_patience: 3
+        predictions: false
+        tensorboard: false
+      space:
+        optimizer.lr: { type: log_uniform, low: 1.0e-6, high: 1.0e-3 }
+        optimizer.kind: { type: categorical, choices: [adam, sgd] }
+        dropout: { type: uniform, low: 0.0, high: 0.5 }
+        batch_size: { type: categorical, choices: [16, 32, 64] }
+      objective: { metric: accuracy, subset: val, direction: maximize, reduce: best }
+      sampler: { kind: tpe, n_startup_trials: 10 }
+      pruner: { kind: median, n_startup_trials: 5, n_warmup_epochs: 2 }
+      n_trials: 40
+      seed: 2024
   finetune:
     kind: train
-    inputs: [full, label, sim_splits]
-    description: Phase 3, fine-tune on the simulated planetary data.
+    inputs: [tune, label, sim_splits]
+    description: Phase 3, fine-tune on the simulated planetary data from the search's best trial (itself from phase 2's best model).
     params:
       <<: *resnet50
-      freeze: none
-      init_from: full
+      init_from: tune
       optimizer: { kind: adam, lr: 0.00005 }
       epochs: 20
 
@@ -127,5 +159,5 @@ stages:
       gripper: { urdf: ../../../shared/data/gripper/pick-place-robot/urdf/robotiq_2f_85.urdf }
   report:
     kind: report
-    inputs: [jacquard, cornell, graspnet, public_splits, sim, label, sim_splits, head, full, finetune, evaluate, execute]
+    inputs: [jacquard, cornell, graspnet, public_splits, sim, label, sim_splits, head, full, tune, finetune, evaluate, execute]
     params: { title: grasp reference study }

@@ -223,23 +223,82 @@ fn bad_pipelines_and_missing_files_get_clear_errors() {
     );
 }
 
-/// The shipped pipelines parse and validate (every param of every stage), and the dry run
-/// plans every stage.
+/// The stage names of a pipeline file: the keys indented once under `stages:`.
+fn stage_names(yaml: &str) -> Vec<String> {
+    let mut names = Vec::new();
+    let mut in_stages = false;
+    for line in yaml.lines() {
+        if !line.starts_with(' ') && !line.trim().is_empty() {
+            in_stages = line.starts_with("stages:");
+            continue;
+        }
+        let key = line.strip_prefix("  ").unwrap_or_default();
+        if in_stages
+            && !key.starts_with([' ', '#'])
+            && let Some((name, _)) = key.split_once(':')
+        {
+            names.push(name.trim().to_owned());
+        }
+    }
+    names
+}
+
+/// Every shipped pipeline (each `data/pipelines/*.yaml`) parses and validates (every param of
+/// every stage) and `grasp status` lists each of its stages; so does a copy in a fresh folder,
+/// where every file it points at (datasets, the reference's ImageNet weights) is missing:
+/// status then says `missing` for every stage instead of failing.
 #[test]
 fn shipped_pipelines_validate() {
     let dir = repo().join("data/pipelines");
+    let copies = tempfile::tempdir().unwrap();
+    let copy_dir = copies.path().join("data/pipelines");
+    std::fs::create_dir_all(&copy_dir).unwrap();
     let mut names = Vec::new();
     for entry in std::fs::read_dir(&dir).unwrap() {
         let path = entry.unwrap().path();
-        if path.extension().is_some_and(|e| e == "yaml") {
-            names.push(path.file_name().unwrap().to_string_lossy().into_owned());
-            let out = run_ok(grasp().arg("status").arg(&path));
-            let text = stdout(&out);
-            assert!(text.contains("report"), "{}: {text}", path.display());
+        if path.extension().is_none_or(|e| e != "yaml") {
+            continue;
         }
+        let name = path.file_name().unwrap().to_string_lossy().into_owned();
+        let yaml = std::fs::read_to_string(&path).unwrap();
+        let stages = stage_names(&yaml);
+        assert!(stages.len() >= 3, "{name}: stages {stages:?}");
+        let copy = copy_dir.join(&name);
+        std::fs::write(&copy, &yaml).unwrap();
+        for (file, fresh_copy) in [(&path, false), (&copy, true)] {
+            let text = stdout(&run_ok(grasp().arg("status").arg(file)));
+            let lines: Vec<&str> = text.lines().collect();
+            assert_eq!(lines.len(), stages.len(), "{name}: {text}");
+            for stage in &stages {
+                let line = lines
+                    .iter()
+                    .find(|l| l.split_whitespace().next() == Some(stage.as_str()))
+                    .unwrap_or_else(|| panic!("{name}: no status of `{stage}`:\n{text}"));
+                if fresh_copy {
+                    assert!(line.ends_with("missing"), "{name} (copy): {line}");
+                }
+            }
+        }
+        names.push(name);
     }
     names.sort();
-    assert_eq!(names, ["quickstart.yaml", "reference.yaml"]);
+    for shipped in ["quickstart.yaml", "reference.yaml"] {
+        assert!(names.iter().any(|n| n == shipped), "{shipped} in {names:?}");
+    }
+    // The reference's header promises a search for the fine-tuning phase and the ImageNet
+    // weights in use in `head` (not commented out), and `finetune` starts from the search.
+    let reference = std::fs::read_to_string(dir.join("reference.yaml")).unwrap();
+    assert!(
+        reference.contains("kind: search"),
+        "reference.yaml has no search stage"
+    );
+    assert!(
+        reference
+            .lines()
+            .any(|l| l.trim_start().starts_with("weights: ")),
+        "reference.yaml's weights line is not in use"
+    );
+    assert!(reference.contains("init_from: tune"));
 }
 
 /// `grasp predict` with the checkpoint of a tiny train stage: one rectangle inside the image
