@@ -4,12 +4,15 @@
 #     cargo run -p grasp-cli -- run data/pipelines/quickstart.yaml
 #
 # Paths are relative to this file. The chain: ingest public samples → split → augment; objects →
-# simulate Mars scenes → label them by gripper trials → split; train in the reference's three
-# phases at small scale (head only on public data → whole network → fine-tune on the simulated
-# scenes, starting from the best trial of a small hyper-parameter search); evaluate the
-# predictions (matches) and execute the fine-tuned model's grasps in the simulator (closed
-# loop); a report of everything (stages/report/v-*/report/index.html).
-# The reference study's configuration is data/pipelines/reference.yaml.
+# simulate Mars scenes → label them by gripper trials (reference and antipodal samplers) →
+# object-wise holdout (two whole objects never seen in training); train the whole network on
+# the public data (the reference's frozen-backbone head phase needs ImageNet weights, which
+# these machines cannot download: `freeze: backbone` is refused without them), a small
+# hyper-parameter search and the fine-tuning on the simulated scenes from its best trial;
+# evaluate the predictions (matches) and execute the fine-tuned model's grasps of the held-out
+# objects in the simulator (closed loop); a report (stages/report/v-*/report/index.html).
+# The study sized for this machine is data/pipelines/mars-study.yaml; the reference study's
+# configuration is data/pipelines/reference.yaml.
 workspace: ../../runs/quickstart
 stages:
   jacquard:
@@ -36,105 +39,96 @@ stages:
     params: { copies: 2, seed: 7, transform: { output_size: [224, 224] } }
   objects:
     kind: objects
-    description: Three parametric sample tubes and two YCB tools (V-HACD collision parts, mass, inertia, URDF).
+    description: Eight parametric sample tubes and the YCB banana (V-HACD collision parts, mass, inertia, URDF).
     params:
-      tubes: { count: 3 }
+      tubes: { count: 8 }
       seed: 7
       meshes:
         - { path: ../../../shared/data/ycb/pybullet_object_models/ycb_objects/YcbBanana/textured_simple_reoriented.obj, scale: { factor: 1.0 } }
-        - { path: ../../../shared/data/ycb/pybullet_object_models/ycb_objects/YcbMasterChefCan/textured_simple_reoriented.obj, scale: { factor: 1.0 }, density_kg_m3: 400 }
   sim:
     kind: simulate
     inputs: [objects]
     description: Mars scenes on the HiRISE DTM crop with rocks and a low sun.
     params:
-      scenes: 48
+      scenes: 240
       seed: 7
       physics: { gravity: mars }
       ground: { type: dem, path: ../../../shared/data/terrain/mars_hirise/examples/data/mars_dtm.npy, metres_per_px: 1.01, cell_m: 0.01, vertical_scale: 0.25 }
       rocks: { count: 6, radius_m: [0.004, 0.02] }
       lighting: { sun_elevation_deg: [10, 35] }
-  head:
+  public:
     kind: train
     inputs: [jacquard, splits]
-    description: Phase 1 of the reference schedule at small scale, head only on public data.
+    description: Phase 1 at small scale, the whole network on the public data (no ImageNet weights here, so no frozen-backbone head phase).
     params: &small
       arch: resnet18
       image_size: 112
       head_hidden: 256
-      freeze: backbone
-      batch_size: 8
+      angle_encoding: sin_cos
+      freeze: none
+      batch_size: 16
       epochs: 4
       split: { scheme: object_wise_5fold, fold: 1 }
       optimizer: { kind: adam, lr: 0.001 }
       seed: 7
-  full:
-    kind: train
-    inputs: [head, jacquard, splits]
-    description: Phase 2, the whole network from phase 1's best checkpoint.
-    params:
-      <<: *small
-      freeze: none
-      init_from: head
-      optimizer: { kind: adam, lr: 0.0002 }
   label:
     kind: label
     inputs: [sim, objects]
-    description: Monte-Carlo grasp trials of the Robotiq 2F-85 (mapped to two pads) on every Mars scene, successes and failures kept.
+    description: Monte-Carlo grasp trials of the Robotiq 2F-85 (mapped to two pads) on every Mars scene, half the reference's random draws, half antipodal proposals; successes and failures kept.
     params:
-      sampling: { trials_per_scene: 16 }
+      sampling: { trials_per_scene: 48, sampler: mixed }
       gripper: { urdf: ../../../shared/data/gripper/pick-place-robot/urdf/robotiq_2f_85.urdf }
       seed: 7
+      pass_scenes: false
       record: { scenes: [0], trials: [0] }
   sim_splits:
     kind: split
-    inputs: [label]
-    description: Object-wise holdout of the simulated scenes (unseen objects in validation).
-    params: { scheme: object_wise, k: 5, seed: 7 }
+    inputs: [sim]
+    description: Object-wise holdout of the simulated scenes (whole objects unseen in training).
+    params: { scheme: object_wise, val_fraction: 0.25, seed: 7 }
   tune:
     kind: search
-    inputs: [full, label, sim_splits]
+    inputs: [public, sim, label, sim_splits]
     description: Hyper-parameter search for the fine-tuning phase (TPE, median pruning); resumes from its trials table.
     params:
       train:
         <<: *small
-        freeze: none
-        init_from: full
-        split: { scheme: object_wise_5fold, fold: 0 }
-        epochs: 2
+        init_from: public
+        split: { scheme: object_wise_holdout }
+        epochs: 3
         predictions: false
         tensorboard: false
       space:
-        optimizer.lr: { type: log_uniform, low: 1.0e-5, high: 1.0e-3 }
+        optimizer.lr: { type: log_uniform, low: 1.0e-4, high: 3.0e-3 }
         dropout: { type: uniform, low: 0.0, high: 0.5 }
-        optimizer.kind: { type: categorical, choices: [adam, sgd] }
-      objective: { metric: loss, subset: val, direction: minimize, reduce: best }
+      objective: { metric: accuracy, subset: val, direction: maximize, reduce: best }
       sampler: { kind: tpe, n_startup_trials: 3 }
-      pruner: { kind: median, n_startup_trials: 2, n_warmup_epochs: 0 }
-      n_trials: 6
+      pruner: { kind: median, n_startup_trials: 2, n_warmup_epochs: 1 }
+      n_trials: 5
       seed: 7
   finetune:
     kind: train
-    inputs: [tune, label, sim_splits]
-    description: Phase 3, fine-tune on the simulated planetary scenes from the search's best trial (itself from phase 2's best checkpoint).
+    inputs: [tune, sim, label, sim_splits]
+    description: Phase 2, fine-tune on the simulated planetary scenes from the search's best trial (itself from phase 1's best checkpoint).
     params:
       <<: *small
-      freeze: none
       init_from: tune
-      split: { scheme: object_wise_5fold, fold: 0 }
-      optimizer: { kind: adam, lr: 0.0001 }
+      split: { scheme: object_wise_holdout }
+      epochs: 16
+      early_stopping_patience: 8
+      optimizer: { kind: adam, lr: 0.0005 }
   evaluate:
     kind: evaluate
-    inputs: [full, finetune, jacquard, label]
+    inputs: [public, finetune, jacquard, label]
     description: Every prediction against every ground-truth rectangle of its scene.
   execute:
     kind: execute
     inputs: [finetune, sim, objects]
-    description: Closed loop, the fine-tuned model's validation predictions executed by the simulated gripper.
+    description: Closed loop, the fine-tuned model's predictions on the held-out objects' scenes executed by the simulated gripper.
     params:
       subset: val
       gripper: { urdf: ../../../shared/data/gripper/pick-place-robot/urdf/robotiq_2f_85.urdf }
   report:
     kind: report
-    inputs: [jacquard, cornell, graspnet, splits, augmented, sim, label, sim_splits, head, full, tune, finetune, evaluate, execute]
+    inputs: [jacquard, cornell, graspnet, splits, augmented, sim, label, sim_splits, public, tune, finetune, evaluate, execute]
     params: { title: grasp quickstart }

@@ -13,6 +13,7 @@ pub fn registry() -> Registry {
         .register(grasp_trials::LabelStage)
         .register(grasp_trials::ExecuteStage)
         .register(grasp_train::Train)
+        .register(grasp_train::PredictStage)
         .register(grasp_search::Search)
         .register(grasp_eval::EvaluateStage)
         .register(grasp_report::ReportStage);

@@ -269,6 +269,7 @@ mod tests {
                 lifted_height_m: 0.1,
                 steps: 240,
                 seed: 42,
+                sampler: "reference".into(),
             }),
         }
     }

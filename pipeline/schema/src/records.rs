@@ -157,6 +157,8 @@ pub struct TrialDetails {
     pub lifted_height_m: f64,
     pub steps: u32,
     pub seed: u64,
+    /// `reference`, `antipodal` or `manual`: how the grasp was drawn.
+    pub sampler: String,
 }
 
 /// One row of `grasps`.

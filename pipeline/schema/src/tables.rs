@@ -182,6 +182,12 @@ pub(crate) fn trial_type() -> DataType {
             "Physics steps the trial took.",
         ),
         f("seed", DataType::UInt64, false, "Seed of this trial."),
+        f(
+            "sampler",
+            DataType::Utf8,
+            false,
+            "How the trial's grasp was drawn: reference (the reference's random width, pixel and yaw), antipodal (a proposal across the object's local width, centred on it), manual.",
+        ),
     ]))
 }
 

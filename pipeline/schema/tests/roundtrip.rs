@@ -81,6 +81,7 @@ fn grasps_runs_splits_round_trip() {
                 lifted_height_m: 0.0,
                 steps: 490,
                 seed: 9,
+                sampler: "antipodal".into(),
             }),
         },
     ];

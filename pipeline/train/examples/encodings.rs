@@ -32,6 +32,7 @@ fn main() {
             head_hidden: 128,
             dropout: 0.2,
             angle_encoding: enc,
+            head: grasp_train::HeadKind::Regression,
         };
         let cfg = TrainConfig {
             optimizer: OptimizerConfig {
@@ -52,6 +53,7 @@ fn main() {
                 image_size: size,
                 input: InputKind::Rgb,
                 encoding: enc,
+                target: grasp_train::data::TargetChoice::Consensus,
                 augment: Some(AugmentConfig {
                     zoom: [0.9, 1.1],
                     depth_holes: [0, 0],

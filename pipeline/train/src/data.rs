@@ -13,10 +13,11 @@ use std::sync::mpsc;
 
 use candle_core::{Device, Tensor};
 use grasp_augment::{Affine2, AugmentConfig, Sample, TransformParams};
-use grasp_geom::GraspRect;
+use grasp_geom::{GraspRect, SuccessRule};
 use grasp_schema::{GraspRecord, SceneRecord};
 use rand::Rng;
 use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
 
 use crate::TrainError;
 use crate::model::{AngleEncoding, InputKind};
@@ -58,10 +59,54 @@ pub struct LoaderConfig {
     pub image_size: u32,
     pub input: InputKind,
     pub encoding: AngleEncoding,
+    /// Which positive is an image's regression target.
+    pub target: TargetChoice,
     /// Augmentation of training samples (`output_size` is forced to the image size); `None`
     /// trains on the centre crop.
     pub augment: Option<AugmentConfig>,
     pub seed: u64,
+}
+
+/// Which successful rectangle of an image is its regression target.
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema,
+)]
+#[serde(rename_all = "snake_case")]
+pub enum TargetChoice {
+    /// The consensus positive ([`consensus_target`]): the same every epoch.
+    #[default]
+    Consensus,
+    /// A random positive per image and epoch (the reference's).
+    Random,
+}
+
+/// The index of the positive that matches the most others under `rule` (IoU and angle, the
+/// rectangle metric's test), ties to the one nearest the positives' mean centre, then the
+/// lowest index. A regression target must be one grasp: the mean of several valid grasps (two
+/// ends of a tube, two opposite faces) is often no grasp at all, and a target that changes
+/// every epoch teaches that mean.
+pub fn consensus_target(gts: &[GraspRect], rule: &SuccessRule) -> usize {
+    if gts.len() <= 2 {
+        return 0;
+    }
+    let n = gts.len() as f64;
+    let (mx, my) = gts
+        .iter()
+        .fold((0.0, 0.0), |(x, y), g| (x + g.x_px / n, y + g.y_px / n));
+    let mut best = (0usize, usize::MAX, f64::INFINITY);
+    for (i, a) in gts.iter().enumerate() {
+        let agree = gts
+            .iter()
+            .enumerate()
+            .filter(|&(j, b)| j != i && rule.is_correct(a, std::slice::from_ref(b)))
+            .count();
+        let d = (a.x_px - mx).hypot(a.y_px - my);
+        let better = best.1 == usize::MAX || agree > best.1 || (agree == best.1 && d < best.2);
+        if better {
+            best = (i, agree, d);
+        }
+    }
+    best.0
 }
 
 /// A batch, ready for the model.
@@ -75,6 +120,9 @@ pub struct Batch {
     pub target_rows: Vec<u32>,
     /// Successful ground truths of each image, in model-input pixels.
     pub gts: Vec<Vec<GraspRect>>,
+    /// Every labelled rectangle of each image (successes and failures), in model-input
+    /// pixels: the grasp map's targets.
+    pub labelled: Vec<Vec<(GraspRect, bool)>>,
     pub scene_ids: Vec<String>,
     /// Model-input pixels → the scene's original pixels.
     pub to_original: Vec<Affine2>,
@@ -94,6 +142,7 @@ struct Prepared {
     planes: Vec<f32>,
     target: Option<Vec<f32>>,
     gts: Vec<GraspRect>,
+    labelled: Vec<(GraspRect, bool)>,
     to_original: Affine2,
 }
 
@@ -161,17 +210,22 @@ fn prepare(
         .map(|g| g.rect)
         .collect();
     let target = (!gts.is_empty()).then(|| {
-        let k = pick_target(cfg.seed, id, epoch, gts.len());
+        let k = match cfg.target {
+            TargetChoice::Random => pick_target(cfg.seed, id, epoch, gts.len()),
+            TargetChoice::Consensus => consensus_target(&gts, &SuccessRule::default()),
+        };
         target::encode(&gts[k], f64::from(s), cfg.encoding)
     });
     let to_original = params
         .affine()
         .inverse()
         .ok_or_else(|| TrainError::Data(format!("scene {id}: singular transform")))?;
+    let labelled = out.grasps.iter().map(|g| (g.rect, g.success)).collect();
     Ok(Prepared {
         planes: to_planes(&out, cfg.input),
         target,
         gts,
+        labelled,
         to_original,
     })
 }
@@ -217,6 +271,7 @@ pub fn load_batch(
         targets,
         target_rows,
         gts: prepared.iter().map(|p| p.gts.clone()).collect(),
+        labelled: prepared.iter().map(|p| p.labelled.clone()).collect(),
         scene_ids: items.iter().map(|it| it.scene.scene_id.clone()).collect(),
         to_original: prepared.iter().map(|p| p.to_original).collect(),
     })
@@ -283,6 +338,28 @@ mod tests {
             |_| Ok(()),
         );
         assert_eq!(r, Err("three".to_owned()));
+    }
+
+    #[test]
+    fn consensus_is_the_grasp_most_others_agree_with() {
+        let rule = SuccessRule::default();
+        // Three grasps across one end of a tube, one across the other end: the consensus is
+        // one of the three (the middle one, nearest their mean), never the lone one.
+        let gts = [
+            GraspRect::new(100.0, 50.0, 30.0, 10.0, 1.5),
+            GraspRect::new(102.0, 50.0, 32.0, 10.0, 1.45),
+            GraspRect::new(104.0, 50.0, 30.0, 10.0, 1.5),
+            GraspRect::new(160.0, 50.0, 30.0, 10.0, 1.5),
+        ];
+        assert_eq!(consensus_target(&gts, &rule), 1);
+        assert_eq!(consensus_target(&gts[..1], &rule), 0);
+        // Every positive disagrees: the one nearest the mean centre.
+        let apart = [
+            GraspRect::new(0.0, 0.0, 10.0, 5.0, 0.0),
+            GraspRect::new(50.0, 0.0, 10.0, 5.0, 0.0),
+            GraspRect::new(200.0, 0.0, 10.0, 5.0, 0.0),
+        ];
+        assert_eq!(consensus_target(&apart, &rule), 1);
     }
 
     #[test]

@@ -21,11 +21,13 @@
 
 pub mod bench;
 pub mod data;
+pub mod grasp_map;
 pub mod metrics;
 pub mod model;
 pub mod ops;
 pub mod optim;
 pub mod predict;
+pub mod predict_stage;
 pub mod stage;
 pub mod synth;
 pub mod target;
@@ -35,8 +37,11 @@ pub mod weights;
 
 use std::path::PathBuf;
 
-pub use model::{AngleEncoding, Arch, BlockKind, CustomArch, InputKind, Mode, ModelConfig, ResNet};
+pub use model::{
+    AngleEncoding, Arch, BlockKind, CustomArch, HeadKind, InputKind, Mode, ModelConfig, ResNet,
+};
 pub use predict::{Predictor, predict};
+pub use predict_stage::{PredictParams, PredictStage};
 pub use stage::{EpochObserver, Train, TrainInputs, TrainParams, TrainRun, run_train};
 pub use trainer::{EpochControl, TrainSummary};
 pub use weights::{LoadReport, LoadScope, load_checkpoint, load_file, save_checkpoint};

@@ -140,6 +140,27 @@ impl AngleEncoding {
     }
 }
 
+/// What the network predicts from the backbone's features.
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema,
+)]
+#[serde(rename_all = "snake_case")]
+pub enum HeadKind {
+    /// The reference: pooled features → `fc.0` → ReLU → dropout → `fc.3`, one rectangle.
+    #[default]
+    Regression,
+    /// A dense grasp map (GG-CNN / GR-ConvNet family): a feature pyramid over the four stages
+    /// decoded to stride [`MAP_STRIDE`], five maps per cell: grasp-quality logit, cos 2θ,
+    /// sin 2θ, width / S and jaw / S. The top-1 grasp is the quality maximum (see
+    /// [`crate::grasp_map`]). Needs `image_size` divisible by 32.
+    GraspMap,
+}
+
+/// Output stride of the grasp map, input pixels per cell.
+pub const MAP_STRIDE: usize = 4;
+/// Channels of the grasp map.
+pub const MAP_CHANNELS: usize = 5;
+
 /// Everything that defines a model's tensors and its input/output meaning; stored as
 /// `model.json` beside every checkpoint.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
@@ -154,6 +175,9 @@ pub struct ModelConfig {
     /// Dropout probability of the head (training only).
     pub dropout: f64,
     pub angle_encoding: AngleEncoding,
+    /// Default `regression` (checkpoints written before the grasp map have none).
+    #[serde(default)]
+    pub head: HeadKind,
 }
 
 impl Default for ModelConfig {
@@ -165,6 +189,7 @@ impl Default for ModelConfig {
             head_hidden: 1024,
             dropout: 0.2,
             angle_encoding: AngleEncoding::Plain,
+            head: HeadKind::Regression,
         }
     }
 }
@@ -249,9 +274,22 @@ pub struct ResNet {
     conv1: Conv,
     bn1: Bn,
     stages: Vec<Vec<Block>>,
-    fc0: Linear,
-    fc3: Linear,
+    fc0: Option<Linear>,
+    fc3: Option<Linear>,
+    map: Option<MapHead>,
     dropout_rng: Mutex<ChaCha8Rng>,
+}
+
+/// The grasp-map decoder: lateral 1×1 convolutions of the four stages summed top-down with
+/// nearest ×2 upsampling (a feature pyramid), a 3×3 convolution + batch norm + ReLU at stride
+/// 4, and a 1×1 output convolution with a bias. Named `fc.map.*`, so it is the model's head
+/// (trained in head-only phases, ignored when backbone weights are loaded).
+struct MapHead {
+    lateral: Vec<Conv>,
+    smooth: Conv,
+    bn: Bn,
+    out: Conv,
+    out_bias: Var,
 }
 
 impl std::fmt::Debug for ResNet {
@@ -429,8 +467,43 @@ impl ResNet {
             }
             stages.push(blocks);
         }
-        let fc0 = b.linear("fc.0", cfg.head_hidden, inplanes)?;
-        let fc3 = b.linear("fc.3", cfg.angle_encoding.outputs(), cfg.head_hidden)?;
+        let (fc0, fc3, map) = match cfg.head {
+            HeadKind::Regression => (
+                Some(b.linear("fc.0", cfg.head_hidden, inplanes)?),
+                Some(b.linear("fc.3", cfg.angle_encoding.outputs(), cfg.head_hidden)?),
+                None,
+            ),
+            HeadKind::GraspMap => {
+                let d = cfg.head_hidden;
+                let mut lateral = Vec::new();
+                for si in 0..4 {
+                    let cin = (p0 << si) * exp;
+                    lateral.push(b.conv(&format!("fc.map.lateral{}", si + 1), d, cin, 1, 1, 0)?);
+                }
+                let smooth = b.conv("fc.map.smooth", d, d, 3, 1, 1)?;
+                let bn = b.bn("fc.map.bn", d)?;
+                let out = b.conv("fc.map.out", MAP_CHANNELS, d, 1, 1, 0)?;
+                // A quality prior of sigmoid(−4) ≈ 2 % (most cells hold no grasp), the
+                // geometry maps at their means (cos 2θ = sin 2θ = 0, width and jaw ≈ S/8).
+                let out_bias = b.var(
+                    "fc.map.out.bias".into(),
+                    vec![MAP_CHANNELS, 1, 1, 1],
+                    Role::Param,
+                    vec![-4.0, 0.0, 0.0, 0.125, 0.125],
+                )?;
+                (
+                    None,
+                    None,
+                    Some(MapHead {
+                        lateral,
+                        smooth,
+                        bn,
+                        out,
+                        out_bias,
+                    }),
+                )
+            }
+        };
         let dropout_rng = Mutex::new(ChaCha8Rng::seed_from_u64(seed ^ 0xD50F_0A7E));
         Ok(ResNet {
             cfg: cfg.clone(),
@@ -443,6 +516,7 @@ impl ResNet {
             stages,
             fc0,
             fc3,
+            map,
             dropout_rng,
         })
     }
@@ -498,6 +572,9 @@ impl ResNet {
                     out.push((format!("{p}.downsample.1"), bn));
                 }
             }
+        }
+        if let Some(m) = &self.map {
+            out.push(("fc.map.bn".to_owned(), &m.bn));
         }
         out
     }
@@ -609,25 +686,65 @@ impl ResNet {
         ops::add_relu(&out, &identity, self.kernels)
     }
 
-    /// Pooled backbone features `(N, C)` of a `(C, N, H, W)` input.
-    pub fn features_cnhw(&self, x: &Tensor, train_bn: bool) -> candle_core::Result<Tensor> {
+    /// The output of each of the four stages, `(C, N, H, W)`, for a `(C, N, H, W)` input.
+    pub fn stage_outputs_cnhw(
+        &self,
+        x: &Tensor,
+        train_bn: bool,
+    ) -> candle_core::Result<Vec<Tensor>> {
         ops::ensure_f32(x, "input")?;
         let x = self.conv(&self.conv1, x)?;
         let x = self.bn(&self.bn1, &x, train_bn, true)?;
         let mut x = ops::max_pool(&x, 3, 2, 1, self.kernels)?;
+        let mut outs = Vec::with_capacity(self.stages.len());
         for stage in &self.stages {
             for blk in stage {
                 x = self.block(blk, &x, train_bn)?;
             }
+            outs.push(x.clone());
         }
-        ops::global_avg_pool(&x)
+        Ok(outs)
+    }
+
+    /// Pooled backbone features `(N, C)` of a `(C, N, H, W)` input.
+    pub fn features_cnhw(&self, x: &Tensor, train_bn: bool) -> candle_core::Result<Tensor> {
+        let outs = self.stage_outputs_cnhw(x, train_bn)?;
+        ops::global_avg_pool(outs.last().expect("four stages"))
+    }
+
+    /// The grasp map `(5, N, H/4, W/4)` of the stage outputs (see [`HeadKind::GraspMap`]).
+    fn map_head(
+        &self,
+        m: &MapHead,
+        stages: &[Tensor],
+        train_bn: bool,
+    ) -> candle_core::Result<Tensor> {
+        let mut top: Option<Tensor> = None;
+        for (lat, f) in m.lateral.iter().zip(stages).rev() {
+            let l = self.conv(lat, f)?;
+            top = Some(match top {
+                None => l,
+                Some(t) => {
+                    let (_, _, h, w) = l.dims4()?;
+                    (l + t.upsample_nearest2d(h, w)?)?
+                }
+            });
+        }
+        let p = top.expect("four stages");
+        let h = self.conv(&m.smooth, &p)?;
+        let h = self.bn(&m.bn, &h, train_bn, true)?;
+        self.conv(&m.out, &h)?
+            .broadcast_add(m.out_bias.as_tensor())
     }
 
     /// The head on pooled features: `fc.3(dropout(relu(fc.0(f))))`.
     pub fn head(&self, f: &Tensor, dropout: bool) -> candle_core::Result<Tensor> {
+        let (Some(fc0), Some(fc3)) = (&self.fc0, &self.fc3) else {
+            candle_core::bail!("this model has a grasp-map head, not the regression head");
+        };
         let h = f
-            .matmul(&self.fc0.w.as_tensor().t()?)?
-            .broadcast_add(self.fc0.b.as_tensor())?
+            .matmul(&fc0.w.as_tensor().t()?)?
+            .broadcast_add(fc0.b.as_tensor())?
             .relu()?;
         let p = self.cfg.dropout;
         let h = if dropout && p > 0.0 {
@@ -649,8 +766,8 @@ impl ResNet {
         } else {
             h
         };
-        h.matmul(&self.fc3.w.as_tensor().t()?)?
-            .broadcast_add(self.fc3.b.as_tensor())
+        h.matmul(&fc3.w.as_tensor().t()?)?
+            .broadcast_add(fc3.b.as_tensor())
     }
 
     /// Raw outputs `(N, outputs)` for an `(N, C, H, W)` batch.
@@ -658,8 +775,30 @@ impl ResNet {
         self.forward_cnhw(&ops::swap_nc(x)?, mode)
     }
 
-    /// Raw outputs `(N, outputs)` for a `(C, N, H, W)` batch (what the data loader builds).
+    /// Raw outputs for a `(C, N, H, W)` batch (what the data loader builds): `(N, outputs)`
+    /// for the regression head, the grasp map `(5, N, H/4, W/4)` for [`HeadKind::GraspMap`].
     pub fn forward_cnhw(&self, x: &Tensor, mode: Mode) -> candle_core::Result<Tensor> {
+        if let Some(m) = &self.map {
+            return match mode {
+                Mode::Train => {
+                    let st = self.stage_outputs_cnhw(x, true)?;
+                    self.map_head(m, &st, true)
+                }
+                Mode::TrainHead => {
+                    let st: Vec<Tensor> = self
+                        .stage_outputs_cnhw(x, false)?
+                        .iter()
+                        .map(Tensor::detach)
+                        .collect();
+                    // The head's own batch norm trains with it.
+                    self.map_head(m, &st, true)
+                }
+                Mode::Eval => {
+                    let st = self.stage_outputs_cnhw(x, false)?;
+                    self.map_head(m, &st, false)
+                }
+            };
+        }
         match mode {
             Mode::Train => {
                 let f = self.features_cnhw(x, true)?;

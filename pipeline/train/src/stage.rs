@@ -43,9 +43,9 @@ use indicatif::ProgressBar;
 use serde::{Deserialize, Serialize};
 
 use crate::TrainError;
-use crate::data::{self, LoaderConfig};
+use crate::data::{self, LoaderConfig, TargetChoice};
 use crate::metrics::Tally;
-use crate::model::{AngleEncoding, Arch, InputKind, ModelConfig, ResNet};
+use crate::model::{AngleEncoding, Arch, HeadKind, InputKind, ModelConfig, ResNet};
 use crate::optim::{OptimizerConfig, PlateauConfig};
 use crate::target::LossConfig;
 use crate::tboard::EventWriter;
@@ -102,6 +102,17 @@ pub struct TrainParams {
     /// Loss weight of the angle term(s). Default 1.
     #[serde(default = "default_one")]
     pub angle_weight: f64,
+    /// `regression` (the reference's: one rectangle from pooled features) or `grasp_map`
+    /// (dense per-cell quality, angle and width at stride 4, trained on every trial,
+    /// failures included; `image_size` a multiple of 32). Default `regression`.
+    #[serde(default)]
+    pub head: HeadKind,
+    /// Which successful rectangle of a scene is its regression target: `consensus` (the one
+    /// that agrees, under the rectangle metric, with the most others: the same target every
+    /// epoch, itself a valid grasp) or `random` (the reference's: a random positive each
+    /// epoch, whose average over epochs can be an invalid grasp). Default `consensus`.
+    #[serde(default)]
+    pub target: TargetChoice,
     /// Backbone weights to start from (torchvision `.pth` or `.safetensors`, e.g. `ImageNet`),
     /// relative to the pipeline file; the head starts random. Default none: random
     /// initialisation (the log says so).
@@ -206,6 +217,7 @@ impl TrainParams {
             head_hidden: self.head_hidden,
             dropout: self.dropout,
             angle_encoding: self.angle_encoding,
+            head: self.head,
         }
     }
 
@@ -226,6 +238,7 @@ impl TrainParams {
                 image_size: self.image_size,
                 input: self.input,
                 encoding: self.angle_encoding,
+                target: self.target,
                 augment: self.augment.clone(),
                 seed: self.seed,
             },
@@ -241,6 +254,12 @@ impl TrainParams {
         if !(32..=4096).contains(&self.image_size) {
             return Err(format!(
                 "image_size: expected 32..=4096, got {}",
+                self.image_size
+            ));
+        }
+        if self.head == HeadKind::GraspMap && self.image_size % 32 != 0 {
+            return Err(format!(
+                "image_size: a grasp_map head needs a multiple of 32, got {}",
                 self.image_size
             ));
         }
@@ -260,6 +279,13 @@ impl TrainParams {
         }
         if self.weights.is_some() && self.init_from.is_some() {
             return Err("weights and init_from: give one, not both".into());
+        }
+        if self.freeze == Freeze::Backbone && self.weights.is_none() && self.init_from.is_none() {
+            return Err("freeze: backbone needs a trained backbone: give `weights:` (a torchvision \
+                        .pth or .safetensors file, e.g. ImageNet's) or `init_from:` a trained \
+                        stage; a randomly initialised backbone that never trains learns nothing \
+                        useful (use `freeze: none` to train the whole network)"
+                .into());
         }
         if let Some(p) = &self.plateau
             && !(p.factor > 0.0 && p.factor < 1.0)
@@ -642,16 +668,29 @@ pub fn run_train(
             dropout: cfg.dropout,
             ..theirs.clone()
         };
-        if same != cfg {
+        if same == cfg {
+            weights::load_file(&model, &dir.join(weights::WEIGHTS_FILE), LoadScope::Full)?;
+            info(format!(
+                "initialised from `{from}`'s best checkpoint ({})",
+                dir.display()
+            ));
+        } else if theirs.arch == cfg.arch && theirs.input == cfg.input {
+            // Another head on the same backbone (e.g. a grasp map after a regression phase):
+            // the backbone transfers, the head starts from its initialisation.
+            weights::load_file(&model, &dir.join(weights::WEIGHTS_FILE), LoadScope::Backbone)?;
+            info(format!(
+                "initialised the backbone from `{from}`'s best checkpoint ({}); its head \
+                 ({:?}, {} hidden, {:?}) differs from this stage's, which starts random",
+                dir.display(),
+                theirs.head,
+                theirs.head_hidden,
+                theirs.angle_encoding
+            ));
+        } else {
             return Err(TrainError::Config(format!(
                 "init_from `{from}`: its model {theirs:?} differs from this stage's {cfg:?}"
             )));
         }
-        weights::load_file(&model, &dir.join(weights::WEIGHTS_FILE), LoadScope::Full)?;
-        info(format!(
-            "initialised from `{from}`'s best checkpoint ({})",
-            dir.display()
-        ));
     } else {
         info(format!(
             "no weights given: random initialisation (torchvision's scheme, seed {})",

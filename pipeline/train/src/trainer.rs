@@ -15,7 +15,8 @@ use rand_chacha::ChaCha8Rng;
 use crate::TrainError;
 use crate::data::{self, LoaderConfig, SceneItem};
 use crate::metrics::{self, Tally};
-use crate::model::{Mode, ResNet};
+use crate::grasp_map;
+use crate::model::{HeadKind, Mode, ResNet};
 use crate::optim::{EarlyStopping, Optim, OptimizerConfig, Plateau, PlateauConfig};
 use crate::target::{self, LossConfig};
 
@@ -169,12 +170,9 @@ pub fn evaluate(
         |job| data::load_batch(&job, loader, u64::MAX, false, &device),
         |batch| {
             let out = model.forward_cnhw(&batch.x, Mode::Eval)?.detach();
-            score_batch(&out, &batch, loader, loss_cfg, &rule, &mut tally)?;
-            let rows = out.to_vec2::<f32>()?;
-            let s = f64::from(loader.image_size);
-            for (i, row) in rows.iter().enumerate() {
-                let r = target::decode(row, s, loader.encoding);
-                let back = batch.to_original[i].map_rect(&r);
+            let rects = score_batch(&out, &batch, model, loader, loss_cfg, &rule, &mut tally)?.1;
+            for (i, r) in rects.iter().enumerate() {
+                let back = batch.to_original[i].map_rect(r);
                 preds.push((batch.scene_ids[i].clone(), back));
             }
             Ok(())
@@ -183,27 +181,60 @@ pub fn evaluate(
     Ok((tally, preds))
 }
 
-/// Loss and scores of a batch's outputs; returns the differentiable loss when there are
-/// targets.
+/// The top-1 rectangle of each image of a batch's outputs, in model-input pixels.
+pub fn decode_outputs(
+    out: &Tensor,
+    head: HeadKind,
+    loader: &LoaderConfig,
+) -> Result<Vec<GraspRect>, TrainError> {
+    Ok(match head {
+        HeadKind::Regression => {
+            let s = f64::from(loader.image_size);
+            out.detach()
+                .to_vec2::<f32>()?
+                .iter()
+                .map(|row| target::decode(row, s, loader.encoding))
+                .collect()
+        }
+        HeadKind::GraspMap => grasp_map::decode(&out.detach(), loader.image_size)?
+            .into_iter()
+            .map(|(r, _)| r)
+            .collect(),
+    })
+}
+
+/// Loss and scores of a batch's outputs: the differentiable loss (when the batch has
+/// targets) and the decoded top-1 rectangles. Accuracy counts only images with a positive
+/// ground truth (`schemas/README.md`).
 fn score_batch(
     out: &Tensor,
     batch: &data::Batch,
+    model: &ResNet,
     loader: &LoaderConfig,
     loss_cfg: &LossConfig,
     rule: &SuccessRule,
     tally: &mut Tally,
-) -> Result<Option<Tensor>, TrainError> {
-    let rows = out.detach().to_vec2::<f32>()?;
-    let s = f64::from(loader.image_size);
-    for (i, row) in rows.iter().enumerate() {
+) -> Result<(Option<Tensor>, Vec<GraspRect>), TrainError> {
+    let head = model.config().head;
+    let rects = decode_outputs(out, head, loader)?;
+    for (i, r) in rects.iter().enumerate() {
         if batch.gts[i].is_empty() {
             continue;
         }
-        let r = target::decode(row, s, loader.encoding);
-        tally.add(&metrics::score(&r, &batch.gts[i], rule));
+        tally.add(&metrics::score(r, &batch.gts[i], rule));
+    }
+    if head == HeadKind::GraspMap {
+        let t = grasp_map::targets(&batch.labelled, loader.image_size, out.device())?;
+        let (loss, mse) = grasp_map::loss(out, &t)?;
+        tally.add_loss(
+            f64::from(loss.to_scalar::<f32>()?),
+            f64::from(mse.to_scalar::<f32>()?),
+            batch.len(),
+        );
+        return Ok((Some(loss), rects));
     }
     let Some(t) = &batch.targets else {
-        return Ok(None);
+        return Ok((None, rects));
     };
     let idx = Tensor::from_vec(
         batch.target_rows.clone(),
@@ -217,7 +248,7 @@ fn score_batch(
         f64::from(mse.to_scalar::<f32>()?),
         batch.target_rows.len(),
     );
-    Ok(Some(loss))
+    Ok((Some(loss), rects))
 }
 
 /// Trains `model` in place. On return the model holds the best epoch's weights.
@@ -309,7 +340,8 @@ pub fn train_with_last(
             |batch| {
                 let out = model.forward_cnhw(&batch.x, mode)?;
                 let before = tally.loss_sum;
-                if let Some(loss) = score_batch(&out, &batch, loader, &cfg.loss, &rule, &mut tally)?
+                if let (Some(loss), _) =
+                    score_batch(&out, &batch, model, loader, &cfg.loss, &rule, &mut tally)?
                 {
                     let grads = loss.backward()?;
                     opt.step(&grads)?;

@@ -28,6 +28,7 @@ fn model() -> ResNet {
         head_hidden: 16,
         dropout: 0.0,
         angle_encoding: AngleEncoding::Plain,
+        head: grasp_train::HeadKind::Regression,
     };
     ResNet::new(&cfg, &Device::Cpu, 0).unwrap()
 }
@@ -48,6 +49,7 @@ fn config() -> TrainConfig {
             image_size: SIZE,
             input: InputKind::Rgb,
             encoding: AngleEncoding::Plain,
+            target: grasp_train::data::TargetChoice::Consensus,
             augment: None,
             seed: 1,
         },

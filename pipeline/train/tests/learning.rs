@@ -24,6 +24,7 @@ fn small(encoding: AngleEncoding) -> ModelConfig {
         head_hidden: 128,
         dropout: 0.0,
         angle_encoding: encoding,
+        head: grasp_train::HeadKind::Regression,
     }
 }
 
@@ -47,6 +48,7 @@ fn config(epochs: usize, encoding: AngleEncoding, freeze: bool) -> TrainConfig {
             image_size: SIZE,
             input: InputKind::Rgb,
             encoding,
+            target: grasp_train::data::TargetChoice::Consensus,
             augment: None,
             seed: 3,
         },
@@ -115,4 +117,37 @@ fn frozen_backbone_does_not_change() {
         }
     }
     assert!(head_moved);
+}
+
+/// The grasp-map head on the same 32 scenes (their three successes and one failure each):
+/// from chance to most images right, and its top-1 is one of the rated grasps (the quality
+/// maximum), so it needs no consensus target.
+#[test]
+fn grasp_map_learns_32_synthetic_scenes() {
+    let items = synth::bar_scenes(32, SIZE, 11);
+    let enc = AngleEncoding::SinCos;
+    let mut cfg = config(40, enc, false);
+    cfg.optimizer.lr = 3e-3;
+    let model_cfg = ModelConfig {
+        head: grasp_train::HeadKind::GraspMap,
+        head_hidden: 32,
+        ..small(enc)
+    };
+    let model = ResNet::new(&model_cfg, &Device::Cpu, 0).unwrap();
+    let (before, _) = trainer::evaluate(&model, &items, &cfg.loader, &cfg.loss, 16).unwrap();
+    let mut rec = Recorder::default();
+    trainer::train(&model, &cfg, &items, &[], &mut rec).unwrap();
+    let (after, preds) = trainer::evaluate(&model, &items, &cfg.loader, &cfg.loss, 16).unwrap();
+    let (b, a) = (before.accuracy().unwrap(), after.accuracy().unwrap());
+    eprintln!(
+        "grasp map: accuracy {b:.3} → {a:.3}, IoU {:.3} → {:.3}, loss {:.4} → {:.4}",
+        before.mean_iou().unwrap(),
+        after.mean_iou().unwrap(),
+        rec.steps[0],
+        rec.steps.last().unwrap(),
+    );
+    assert!(b < 0.3, "untrained accuracy {b}");
+    assert!(a > 0.8, "trained accuracy {a}");
+    assert!(rec.steps.last().unwrap() < &(rec.steps[0] * 0.5));
+    assert_eq!(preds.len(), 32);
 }

@@ -58,6 +58,32 @@ fn registry() -> Registry {
 
 const MODEL: &str = "arch: { custom: { block: basic, layers: [1, 1, 1, 1], planes: 8 } }, image_size: 48, head_hidden: 32, batch_size: 6";
 
+/// The model of `MODEL`.
+fn model_config() -> grasp_train::ModelConfig {
+    grasp_train::ModelConfig {
+        arch: grasp_train::Arch::Custom(grasp_train::CustomArch {
+            block: grasp_train::BlockKind::Basic,
+            layers: [1, 1, 1, 1],
+            planes: 8,
+        }),
+        image_size: 48,
+        head_hidden: 32,
+        ..grasp_train::ModelConfig::default()
+    }
+}
+
+/// A random frozen backbone is refused, with a message that says what to give.
+#[test]
+fn a_frozen_random_backbone_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("pipeline.yaml");
+    let yaml = pipeline().replace("weights: init/model.safetensors, ", "");
+    std::fs::write(&path, yaml).unwrap();
+    let err = Plan::load(&path, &registry()).unwrap_err().to_string();
+    assert!(err.contains("freeze: backbone needs a trained backbone"), "{err}");
+    assert!(err.contains("head"), "{err}");
+}
+
 fn pipeline() -> String {
     format!(
         "workspace: ws
@@ -66,7 +92,7 @@ stages:
   head:
     kind: train
     inputs: [data]
-    params: {{ {MODEL}, freeze: backbone, epochs: 3, optimizer: {{ kind: adam, lr: 1.0e-3 }},
+    params: {{ {MODEL}, freeze: backbone, weights: init/model.safetensors, epochs: 3, optimizer: {{ kind: adam, lr: 1.0e-3 }},
               split: {{ scheme: image_wise_holdout }}, seed: 1 }}
   full:
     kind: train
@@ -91,6 +117,12 @@ fn head_then_full_writes_metrics_predictions_checkpoints_and_events() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("pipeline.yaml");
     std::fs::write(&path, pipeline()).unwrap();
+    // The head phase freezes a backbone, which needs given weights: the seed-1 initialisation.
+    weights::save_checkpoint(
+        &ResNet::new(&model_config(), &Device::Cpu, 1).unwrap(),
+        &dir.path().join("init"),
+    )
+    .unwrap();
     let plan = Plan::load(&path, &registry()).unwrap();
     let summary = grasp_engine::run(
         &plan,
@@ -169,7 +201,7 @@ fn head_then_full_writes_metrics_predictions_checkpoints_and_events() {
         assert_eq!(events.len(), 1);
     }
 
-    // Head-only: the backbone of the best checkpoint is the seed-1 random initialisation.
+    // Head-only: the backbone of the best checkpoint is the given weights.
     let head = weights::load_checkpoint(
         &version_dir(&plan, "head").join("checkpoints/best"),
         &Device::Cpu,
@@ -220,7 +252,7 @@ fn head_then_full_writes_metrics_predictions_checkpoints_and_events() {
     };
     let (text, head_log) = (log_of("full"), log_of("head"));
     assert!(text.contains("initialised from `head`"), "{text}");
-    assert!(head_log.contains("random initialisation"), "{head_log}");
+    assert!(head_log.contains("loaded 72 backbone tensors"), "{head_log}");
 }
 
 #[test]

@@ -34,6 +34,66 @@ pub struct Sampling {
     /// Yaw range of the closing axis in the image, radians (default [−π/2, π/2)).
     #[serde(default = "d_theta")]
     pub theta_rad: [f64; 2],
+    /// Which sampler draws the grasps: `reference` (default: w, pixel and θ at random, the
+    /// reference's), `antipodal` (proposals across the object's local width, see
+    /// [`antipodal_grasp`]) or `mixed` (even trials antipodal, odd trials reference).
+    #[serde(default)]
+    pub sampler: SamplerKind,
+    /// Antipodal proposals: clearance added to the object's extent along the opening axis,
+    /// m, drawn uniformly from [min, max] (default [0.01, 0.025]); the opening is then
+    /// clipped to `opening_m`.
+    #[serde(default = "d_margin")]
+    pub antipodal_margin_m: [f64; 2],
+    /// Antipodal proposals: σ of the yaw jitter around the local width axis, radians
+    /// (default 0.15, about 9°).
+    #[serde(default = "d_yaw_sigma")]
+    pub antipodal_yaw_sigma_rad: f64,
+}
+
+/// The grasp sampler of a `label` stage.
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema,
+)]
+#[serde(rename_all = "snake_case")]
+pub enum SamplerKind {
+    /// The reference's: w ~ U, pixel ~ N(box centre, σ·box) clipped to the box, θ ~ U.
+    #[default]
+    Reference,
+    /// Antipodal proposals from the mask: a random object pixel, the opening axis across the
+    /// object's local principal axis, centred on the chord, opening = extent + clearance.
+    Antipodal,
+    /// Even trials antipodal, odd trials reference.
+    Mixed,
+}
+
+impl SamplerKind {
+    /// The sampler that draws trial `t`.
+    pub fn for_trial(self, t: usize) -> DrawnBy {
+        match self {
+            SamplerKind::Reference => DrawnBy::Reference,
+            SamplerKind::Antipodal => DrawnBy::Antipodal,
+            SamplerKind::Mixed if t % 2 == 0 => DrawnBy::Antipodal,
+            SamplerKind::Mixed => DrawnBy::Reference,
+        }
+    }
+}
+
+/// Who drew one grasp: the `trial.sampler` column.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DrawnBy {
+    Reference,
+    Antipodal,
+    Manual,
+}
+
+impl DrawnBy {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            DrawnBy::Reference => "reference",
+            DrawnBy::Antipodal => "antipodal",
+            DrawnBy::Manual => "manual",
+        }
+    }
 }
 
 fn d_trials() -> u32 {
@@ -48,6 +108,12 @@ fn d_sigma() -> f64 {
 fn d_theta() -> [f64; 2] {
     [-std::f64::consts::FRAC_PI_2, std::f64::consts::FRAC_PI_2]
 }
+fn d_margin() -> [f64; 2] {
+    [0.01, 0.025]
+}
+fn d_yaw_sigma() -> f64 {
+    0.15
+}
 
 impl Default for Sampling {
     fn default() -> Self {
@@ -56,6 +122,9 @@ impl Default for Sampling {
             opening_m: d_w(),
             pixel_sigma_frac: d_sigma(),
             theta_rad: d_theta(),
+            sampler: SamplerKind::default(),
+            antipodal_margin_m: d_margin(),
+            antipodal_yaw_sigma_rad: d_yaw_sigma(),
         }
     }
 }
@@ -67,6 +136,13 @@ impl Sampling {
         }
         if !(self.pixel_sigma_frac >= 0.0 && self.theta_rad[0] <= self.theta_rad[1]) {
             return Err("sampling: pixel_sigma_frac ≥ 0 and theta_rad [min, max]".into());
+        }
+        let m = self.antipodal_margin_m;
+        if !(m[0] >= 0.0 && m[0] <= m[1] && m[1].is_finite()) {
+            return Err("sampling.antipodal_margin_m must be [min, max] with 0 ≤ min ≤ max".into());
+        }
+        if !(self.antipodal_yaw_sigma_rad >= 0.0 && self.antipodal_yaw_sigma_rad.is_finite()) {
+            return Err("sampling.antipodal_yaw_sigma_rad must be ≥ 0".into());
         }
         Ok(())
     }
@@ -147,6 +223,147 @@ pub fn sample_grasp(s: &Sampling, bbox: (u32, u32, u32, u32), rng: &mut ChaCha8R
     }
 }
 
+/// The pixels of one object in a frame's mask, for antipodal proposals.
+#[derive(Debug, Clone)]
+pub struct ObjectPixels {
+    /// `(x, y)` of every pixel whose mask is the object's.
+    pub pixels: Vec<(u32, u32)>,
+    width: u32,
+    height: u32,
+    mask_id: u8,
+}
+
+impl ObjectPixels {
+    /// `None` when the object is not visible.
+    pub fn new(frame: &Frame, mask_id: u8) -> Option<ObjectPixels> {
+        let w = frame.width as usize;
+        let pixels: Vec<(u32, u32)> = frame
+            .mask
+            .iter()
+            .enumerate()
+            .filter(|&(_, &m)| m == mask_id)
+            .map(|(i, _)| ((i % w) as u32, (i / w) as u32))
+            .collect();
+        (!pixels.is_empty()).then_some(ObjectPixels {
+            pixels,
+            width: frame.width,
+            height: frame.height,
+            mask_id,
+        })
+    }
+
+    fn inside(&self, frame: &Frame, x: f64, y: f64) -> bool {
+        let (u, v) = (x.floor(), y.floor());
+        u >= 0.0
+            && v >= 0.0
+            && u < f64::from(self.width)
+            && v < f64::from(self.height)
+            && frame.mask[v as usize * self.width as usize + u as usize] == self.mask_id
+    }
+}
+
+/// Principal axis of the object pixels within `radius_px` of `(px, py)`: the angle of the
+/// major axis counter-clockwise on screen from image +x, and the ratio of the larger to the
+/// smaller eigenvalue of their covariance (≈ 1 on round patches).
+fn local_axis(obj: &ObjectPixels, px: f64, py: f64, radius_px: f64) -> (f64, f64) {
+    let r2 = radius_px * radius_px;
+    let (mut n, mut sx, mut sy, mut sxx, mut syy, mut sxy) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+    for &(x, y) in &obj.pixels {
+        let (dx, dy) = (f64::from(x) - px, f64::from(y) - py);
+        if dx * dx + dy * dy <= r2 {
+            n += 1.0;
+            sx += dx;
+            sy += dy;
+            sxx += dx * dx;
+            syy += dy * dy;
+            sxy += dx * dy;
+        }
+    }
+    if n < 3.0 {
+        return (0.0, 1.0);
+    }
+    let (mx, my) = (sx / n, sy / n);
+    let (cxx, cyy, cxy) = (sxx / n - mx * mx, syy / n - my * my, sxy / n - mx * my);
+    // Image rows grow downwards: an angle φ in pixel coordinates is −φ on screen.
+    let phi_px = 0.5 * (2.0 * cxy).atan2(cxx - cyy);
+    let tr = cxx + cyy;
+    let disc = ((cxx - cyy).powi(2) + 4.0 * cxy * cxy).sqrt();
+    let (l1, l2) = (0.5 * (tr + disc), 0.5 * (tr - disc));
+    (-phi_px, l1 / l2.max(1e-9))
+}
+
+/// An antipodal proposal (draw order: pixel, yaw jitter, clearance): a uniformly drawn object
+/// pixel; the opening axis across the local principal axis of the object around it (any axis
+/// where the patch is round), jittered by `antipodal_yaw_sigma_rad`; the grasp centred on the
+/// chord of the mask along that axis; the opening the chord's length in metres at that
+/// pixel's depth plus a clearance, clipped to `opening_m`. An object wider than the gripper
+/// opens still gets proposals: they fail in the trial, which is the right label.
+pub fn antipodal_grasp(
+    s: &Sampling,
+    frame: &Frame,
+    obj: &ObjectPixels,
+    camera: &Camera,
+    rng: &mut ChaCha8Rng,
+) -> ImageGrasp {
+    let (x, y) = obj.pixels[rng.random_range(0..obj.pixels.len())];
+    let (px, py) = (f64::from(x) + 0.5, f64::from(y) + 0.5);
+    // The neighbourhood: a disc about the gripper's largest opening at this depth (what the
+    // fingers can span), at least 4 px.
+    let d = f64::from(frame.depth_m[y as usize * frame.width as usize + x as usize]);
+    let px_per_m = if d > 0.0 && d.is_finite() {
+        camera.px_per_m(d)
+    } else {
+        camera.px_per_m(0.4)
+    };
+    let radius = (0.5 * s.opening_m[1] * px_per_m).max(4.0);
+    let (major, ratio) = local_axis(obj, px, py, radius);
+    let jitter = if s.antipodal_yaw_sigma_rad > 0.0 {
+        Normal::new(0.0, s.antipodal_yaw_sigma_rad)
+            .expect("σ > 0")
+            .sample(rng)
+    } else {
+        0.0
+    };
+    let theta = if ratio < 1.3 {
+        rng.random_range(-std::f64::consts::FRAC_PI_2..std::f64::consts::FRAC_PI_2)
+    } else {
+        major + std::f64::consts::FRAC_PI_2 + jitter
+    };
+    let margin = if s.antipodal_margin_m[1] > s.antipodal_margin_m[0] {
+        rng.random_range(s.antipodal_margin_m[0]..s.antipodal_margin_m[1])
+    } else {
+        s.antipodal_margin_m[0]
+    };
+    // The chord through the pixel along the opening axis (on screen: +x right, +y up).
+    let (dx, dy) = (theta.cos(), -theta.sin());
+    let step = 0.5;
+    let limit = 4.0 * radius + 8.0;
+    let reach = |sign: f64| {
+        let mut t = 0.0;
+        while t < limit && obj.inside(frame, px + sign * (t + step) * dx, py + sign * (t + step) * dy)
+        {
+            t += step;
+        }
+        t
+    };
+    let (tp, tm) = (reach(1.0), reach(-1.0));
+    let shift = 0.5 * (tp - tm);
+    let (cx, cy) = (px + shift * dx, py + shift * dy);
+    let (cx, cy) = if obj.inside(frame, cx, cy) {
+        (cx, cy)
+    } else {
+        (px, py)
+    };
+    let extent_m = (tp + tm + 1.0) / px_per_m;
+    let opening = (extent_m + margin).clamp(s.opening_m[0], s.opening_m[1]);
+    ImageGrasp {
+        x_px: cx.floor(),
+        y_px: cy.floor(),
+        theta_rad: wrap_theta(theta),
+        opening_m: opening,
+    }
+}
+
 /// Why an image grasp has no world target.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum TargetError {
@@ -210,6 +427,8 @@ pub struct LabelledTrial {
     pub depth_m: f64,
     pub outcome: TrialOutcome,
     pub seed: u64,
+    /// Who drew the grasp.
+    pub sampler: DrawnBy,
 }
 
 impl LabelledTrial {
@@ -242,6 +461,7 @@ impl LabelledTrial {
                 lifted_height_m: self.outcome.lifted_height_m,
                 steps: self.outcome.steps,
                 seed: self.seed,
+                sampler: self.sampler.as_str().into(),
             }),
         }
     }
@@ -272,14 +492,23 @@ pub fn label_scene(
     let mut out = Vec::new();
     let n = grasps.map_or(sampling.trials_per_scene as usize, <[ImageGrasp]>::len);
     let bbox = mask_bbox(&scene.frame, mask_id);
+    let pixels = ObjectPixels::new(&scene.frame, mask_id);
     for t in 0..n {
         let tseed = trial_seed(seed, &scene.scene_id, t as u32);
-        let g = if let Some(g) = grasps {
-            g[t]
+        let (g, sampler) = if let Some(g) = grasps {
+            (g[t], DrawnBy::Manual)
         } else {
-            let Some(b) = bbox else { break };
+            let (Some(b), Some(obj)) = (bbox, pixels.as_ref()) else {
+                break;
+            };
             let mut rng = ChaCha8Rng::seed_from_u64(tseed);
-            sample_grasp(sampling, b, &mut rng)
+            match sampling.sampler.for_trial(t) {
+                DrawnBy::Antipodal => (
+                    antipodal_grasp(sampling, &scene.frame, obj, &scene.camera, &mut rng),
+                    DrawnBy::Antipodal,
+                ),
+                _ => (sample_grasp(sampling, b, &mut rng), DrawnBy::Reference),
+            }
         };
         let Ok((command, depth_m)) = image_to_world(&g, &scene.camera, &scene.frame.depth_m) else {
             continue;
@@ -291,6 +520,7 @@ pub fn label_scene(
             depth_m,
             outcome,
             seed: tseed,
+            sampler,
         });
     }
     out
@@ -301,7 +531,62 @@ mod tests {
     use super::*;
     use proptest::prelude::*;
 
+    /// A 640×480 frame at 0.38 m depth whose object is a bar of `len_px × wid_px` centred at
+    /// (320, 240), its long axis at `axis_rad` counter-clockwise on screen.
+    fn bar_frame(axis_rad: f64, len_px: f64, wid_px: f64) -> Frame {
+        let (w, h) = (640u32, 480u32);
+        let mut mask = vec![0u8; (w * h) as usize];
+        let (c, s) = (axis_rad.cos(), -axis_rad.sin());
+        for y in 0..h {
+            for x in 0..w {
+                let (dx, dy) = (f64::from(x) + 0.5 - 320.0, f64::from(y) + 0.5 - 240.0);
+                let along = dx * c + dy * s;
+                let across = -dx * s + dy * c;
+                if along.abs() <= len_px / 2.0 && across.abs() <= wid_px / 2.0 {
+                    mask[(y * w + x) as usize] = 3;
+                }
+            }
+        }
+        Frame {
+            width: w,
+            height: h,
+            rgb: vec![0; (w * h * 3) as usize],
+            depth_m: vec![0.38; (w * h) as usize],
+            mask,
+        }
+    }
+
     proptest! {
+        #[test]
+        fn antipodal_proposals_cross_the_bar(seed in 0u64..10_000, axis in -1.5f64..1.5, wid in 12.0f64..40.0) {
+            let cam = Camera::looking_down(grasp_sim::Intrinsics::reference(), DVec3::ZERO, 0.4, 0.0, 0.0);
+            let frame = bar_frame(axis, 200.0, wid);
+            let obj = ObjectPixels::new(&frame, 3).unwrap();
+            let s = Sampling { antipodal_yaw_sigma_rad: 0.0, ..Sampling::default() };
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            let g = antipodal_grasp(&s, &frame, &obj, &cam, &mut rng);
+            // Centre on the object.
+            let i = g.y_px as usize * 640 + g.x_px as usize;
+            prop_assert_eq!(frame.mask[i], 3);
+            // Where the neighbourhood disc lies wholly inside the bar's length: the opening
+            // axis across the bar, the opening at least its width plus the clearance. (Near the
+            // ends the disc holds the end, whose patch can be round: any axis, any chord.)
+            let radius = 0.5 * 0.085 * cam.px_per_m(0.38);
+            let (dx, dy) = (g.x_px + 0.5 - 320.0, g.y_px + 0.5 - 240.0);
+            let along = dx * axis.cos() - dy * axis.sin();
+            let wid_m = wid / cam.px_per_m(0.38);
+            if along.abs() < 100.0 - radius - 2.0 {
+                let across = axis + std::f64::consts::FRAC_PI_2;
+                let d = (g.theta_rad - across).rem_euclid(std::f64::consts::PI);
+                let err = d.min(std::f64::consts::PI - d);
+                // The bar is rasterised: its pixels' axis is the true one within a few degrees.
+                prop_assert!(err < 0.05, "θ {} vs {}", g.theta_rad, across);
+                prop_assert!(g.opening_m >= (wid_m + 0.009).min(0.085) - 1e-9, "{} vs {}", g.opening_m, wid_m);
+            }
+            prop_assert!(g.opening_m <= (wid_m + 0.026 + 4.0 / cam.px_per_m(0.38)).max(0.02) + 1e-9);
+            prop_assert!((0.02..=0.085).contains(&g.opening_m));
+        }
+
         #[test]
         fn samples_stay_in_the_box(seed in 0u64..10_000, x0 in 0u32..600, y0 in 0u32..400, bw in 0u32..40, bh in 0u32..40) {
             let b = (x0, y0, x0 + bw, y0 + bh);

@@ -225,7 +225,11 @@ impl StageKind for LabelStage {
             if p.manual.is_some() {
                 "manual"
             } else {
-                "random"
+                match p.sampling.sampler {
+                    crate::label::SamplerKind::Reference => "reference sampler",
+                    crate::label::SamplerKind::Antipodal => "antipodal sampler",
+                    crate::label::SamplerKind::Mixed => "mixed sampler",
+                }
             },
             geometry.max_opening_m * 1e3
         ));
