@@ -1,7 +1,7 @@
 # The quickstart: the whole chain at small scale on the real sample data beside the repository
 # (../shared/data), in a local workspace. Run from the repository root:
 #
-#     cargo run -p grasp-cli -- run data/pipelines/quickstart.yaml
+#     cargo run --release -p grasp-cli -- run data/pipelines/quickstart.yaml
 #
 # Paths are relative to this file. The chain: ingest public samples → split → augment; objects →
 # simulate Mars scenes → label them by gripper trials (reference and antipodal samplers) →
@@ -9,8 +9,9 @@
 # the public data (the reference's frozen-backbone head phase needs ImageNet weights, which
 # these machines cannot download: `freeze: backbone` is refused without them), a small
 # hyper-parameter search and the fine-tuning on the simulated scenes from its best trial;
-# evaluate the predictions (matches) and execute the fine-tuned model's grasps of the held-out
-# objects in the simulator (closed loop); a report (stages/report/v-*/report/index.html).
+# beside it the dense grasp map on the same split; evaluate the predictions (matches) and execute
+# both models' grasps of the held-out objects in the simulator (closed loop); a report
+# (stages/report/v-*/report/index.html). About 10 minutes on 2 cores after the release build.
 # The study sized for this machine is data/pipelines/mars-study.yaml; the reference study's
 # configuration is data/pipelines/reference.yaml.
 workspace: ../../runs/quickstart
@@ -62,7 +63,7 @@ stages:
     description: Phase 1 at small scale, the whole network on the public data (no ImageNet weights here, so no frozen-backbone head phase).
     params: &small
       arch: resnet18
-      image_size: 112
+      image_size: 128
       head_hidden: 256
       angle_encoding: sin_cos
       freeze: none
@@ -76,7 +77,7 @@ stages:
     inputs: [sim, objects]
     description: Monte-Carlo grasp trials of the Robotiq 2F-85 (mapped to two pads) on every Mars scene, half the reference's random draws, half antipodal proposals; successes and failures kept.
     params:
-      sampling: { trials_per_scene: 48, sampler: mixed }
+      sampling: { trials_per_scene: 24, sampler: mixed }
       gripper: { urdf: ../../../shared/data/gripper/pick-place-robot/urdf/robotiq_2f_85.urdf }
       seed: 7
       pass_scenes: false
@@ -95,7 +96,7 @@ stages:
         <<: *small
         init_from: public
         split: { scheme: object_wise_holdout }
-        epochs: 3
+        epochs: 2
         predictions: false
         tensorboard: false
       space:
@@ -104,7 +105,7 @@ stages:
       objective: { metric: accuracy, subset: val, direction: maximize, reduce: best }
       sampler: { kind: tpe, n_startup_trials: 3 }
       pruner: { kind: median, n_startup_trials: 2, n_warmup_epochs: 1 }
-      n_trials: 5
+      n_trials: 4
       seed: 7
   finetune:
     kind: train
@@ -114,12 +115,25 @@ stages:
       <<: *small
       init_from: tune
       split: { scheme: object_wise_holdout }
-      epochs: 16
-      early_stopping_patience: 8
+      epochs: 12
+      early_stopping_patience: 6
       optimizer: { kind: adam, lr: 0.0005 }
+  finetune_map:
+    kind: train
+    inputs: [public, sim, label, sim_splits]
+    description: The dense grasp map (per-cell quality, angle, width) on the same split, from phase 1's backbone, trained on every trial, failures as negatives.
+    params:
+      <<: *small
+      head: grasp_map
+      head_hidden: 64
+      init_from: public
+      split: { scheme: object_wise_holdout }
+      epochs: 12
+      early_stopping_patience: 6
+      optimizer: { kind: adam, lr: 0.001 }
   evaluate:
     kind: evaluate
-    inputs: [public, finetune, jacquard, label]
+    inputs: [public, finetune, finetune_map, jacquard, label]
     description: Every prediction against every ground-truth rectangle of its scene.
   execute:
     kind: execute
@@ -128,7 +142,14 @@ stages:
     params:
       subset: val
       gripper: { urdf: ../../../shared/data/gripper/pick-place-robot/urdf/robotiq_2f_85.urdf }
+  execute_map:
+    kind: execute
+    inputs: [finetune_map, sim, objects]
+    description: Closed loop, the grasp map's top-1 grasps on the held-out objects.
+    params:
+      subset: val
+      gripper: { urdf: ../../../shared/data/gripper/pick-place-robot/urdf/robotiq_2f_85.urdf }
   report:
     kind: report
-    inputs: [jacquard, cornell, graspnet, splits, augmented, sim, label, sim_splits, public, tune, finetune, evaluate, execute]
+    inputs: [jacquard, cornell, graspnet, splits, augmented, sim, label, sim_splits, public, tune, finetune, finetune_map, evaluate, execute, execute_map]
     params: { title: grasp quickstart }

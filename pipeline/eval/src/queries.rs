@@ -49,14 +49,16 @@ query!(
     "closed_loop_baseline",
     ["executions", "grasps"]
 );
+query!(LABEL_YIELD, "label_yield", ["scenes", "grasps"]);
 query!(SEARCH_HISTORY, "search_history", ["trials"]);
 query!(SEARCH_IMPORTANCE, "search_importance", ["trials"]);
 query!(SEARCH_SLICES, "search_slices", ["trials"]);
 
 /// Every query file, in report order.
-pub const ALL: [Query; 15] = [
+pub const ALL: [Query; 16] = [
     DATASET_SOURCES,
     GRASP_PARAMS,
+    LABEL_YIELD,
     SPLIT_COUNTS,
     LEARNING_CURVES,
     HEATMAP,

@@ -21,13 +21,19 @@ pub struct Predictor {
     dir: PathBuf,
 }
 
-/// The checkpoint folder of `path`: the folder itself when it holds `model.json`, else
-/// `path/checkpoints/best` (a train stage's output folder).
+/// The checkpoint folder of `path`: the folder itself when it holds `model.json`; the current
+/// version's `checkpoints/best` when it is a workspace's stage folder (`stages/<stage>`, with
+/// its `MANIFEST.json`); else `path/checkpoints/best` (a train stage's version folder).
 pub fn checkpoint_dir(path: &Path) -> PathBuf {
     if path.join(weights::CONFIG_FILE).is_file() {
-        path.to_owned()
-    } else {
-        path.join("checkpoints").join("best")
+        return path.to_owned();
+    }
+    let manifest = std::fs::read_to_string(path.join(grasp_io::workspace::MANIFEST))
+        .ok()
+        .and_then(|t| serde_json::from_str::<grasp_io::workspace::Manifest>(&t).ok());
+    match manifest {
+        Some(m) => path.join(m.version).join("checkpoints").join("best"),
+        None => path.join("checkpoints").join("best"),
     }
 }
 

@@ -1,0 +1,157 @@
+# The Mars study sized for one 2-core machine: does a model trained on simulated Mars scenes grasp
+# objects it has never seen? Run from the repository root, in a release build:
+#
+#     cargo run --release -p grasp-cli -- run data/pipelines/mars-study.yaml
+#     open runs/mars-study/stages/report/v-*/report/index.html
+#
+# The chain: parametric sample tubes and the four YCB development objects → simulated Mars scenes
+# (HiRISE DTM terrain, rocks, a low sun) → Monte-Carlo trials of the Robotiq 2F-85 (mapped to two
+# pads), half the reference's random draws and half antipodal proposals, every outcome kept → an
+# object-wise holdout (whole objects never seen in training) → two models on the same split, side
+# by side:
+#   - `finetune`: the reference's regression head (ResNet-18, one rectangle), pretrained on the
+#     public Jacquard samples (`public`), learning rate and dropout from a small TPE search (`tune`);
+#   - `finetune_map`: the dense grasp map (GG-CNN / GR-ConvNet family: per-cell quality, angle,
+#     width), trained on every trial, failures as negatives, from the same pretrained backbone;
+# → the rectangle metric on the held-out objects (`evaluate`) → both models' top-1 grasps executed
+# in the simulator on the held-out objects (`execute`, `execute_map`) → the report.
+#
+# No ImageNet weights here (these machines cannot download them), so there is no frozen-backbone
+# head phase: `public` trains the whole network. `reference.yaml` is the paper's full
+# configuration (ResNet-50 at 224², 5000 scenes) for bigger machines.
+#
+# What each stage costs on the 2-core machine (release build; measured 2026-12-21, the note of
+# issue 14 has the run): objects a few seconds; sim ≈ 0.25 s a scene; label ≈ 30 trials/s
+# (successful trials run the whole lift, so the antipodal half costs more than random draws);
+# training ≈ 30–40 images/s at 128² (ResNet-18); execute ≈ 1 s a scene; report ≈ 1 min.
+# Whole run: about 45 minutes.
+#
+# Paths are relative to this file.
+workspace: ../../runs/mars-study
+stages:
+  jacquard:
+    kind: ingest
+    description: The Jacquard sample views (4 objects, 18 views, 2172 grasps).
+    params: { format: jacquard, root: ../../../shared/data/jacquard/Jacquard_Samples/Samples }
+  splits:
+    kind: split
+    inputs: [jacquard]
+    description: Object-wise 5-fold split of the public views.
+    params: { scheme: object_wise, k: 5, seed: 11 }
+  objects:
+    kind: objects
+    description: Sixteen parametric sample tubes and the YCB banana, mustard bottle, master-chef can and cracker box (V-HACD collision parts, mass, inertia, URDF).
+    params:
+      tubes: { count: 16 }
+      seed: 11
+      meshes:
+        - { path: ../../../shared/data/ycb/pybullet_object_models/ycb_objects/YcbBanana/textured_simple_reoriented.obj, scale: { factor: 1.0 } }
+        - { path: ../../../shared/data/ycb/pybullet_object_models/ycb_objects/YcbMustardBottle/textured_simple_reoriented.obj, scale: { factor: 1.0 }, density_kg_m3: 400 }
+        - { path: ../../../shared/data/ycb/pybullet_object_models/ycb_objects/YcbMasterChefCan/textured_simple_reoriented.obj, scale: { factor: 1.0 }, density_kg_m3: 400 }
+        - { path: ../../../shared/data/ycb/pybullet_object_models/ycb_objects/YcbCrackerBox/textured_simple_reoriented.obj, scale: { factor: 1.0 }, density_kg_m3: 150 }
+  sim:
+    kind: simulate
+    inputs: [objects]
+    description: Mars scenes on the HiRISE DTM crop with rocks and a low sun.
+    params:
+      scenes: 800
+      seed: 11
+      physics: { gravity: mars }
+      ground: { type: dem, path: ../../../shared/data/terrain/mars_hirise/examples/data/mars_dtm.npy, metres_per_px: 1.01, cell_m: 0.01, vertical_scale: 0.25 }
+      rocks: { count: 6, radius_m: [0.004, 0.02] }
+      lighting: { sun_elevation_deg: [10, 35] }
+  label:
+    kind: label
+    inputs: [sim, objects]
+    description: 32 Monte-Carlo trials a scene of the Robotiq 2F-85 (mapped to two pads), half reference draws, half antipodal proposals; successes and failures kept.
+    params:
+      sampling: { trials_per_scene: 32, sampler: mixed }
+      gripper: { urdf: ../../../shared/data/gripper/pick-place-robot/urdf/robotiq_2f_85.urdf }
+      seed: 11
+      pass_scenes: false
+  sim_splits:
+    kind: split
+    inputs: [sim]
+    description: Object-wise holdout of the simulated scenes (a quarter of the scenes, whole objects unseen in training).
+    params: { scheme: object_wise, val_fraction: 0.25, seed: 11 }
+  public:
+    kind: train
+    inputs: [jacquard, splits]
+    description: Pretraining on the public data, the whole network (the reference's frozen-backbone head phase needs ImageNet weights).
+    params: &model
+      arch: resnet18
+      image_size: 128
+      head_hidden: 256
+      angle_encoding: sin_cos
+      freeze: none
+      batch_size: 16
+      epochs: 6
+      split: { scheme: object_wise_5fold, fold: 0 }
+      optimizer: { kind: adam, lr: 0.001 }
+      seed: 11
+  tune:
+    kind: search
+    inputs: [public, sim, label, sim_splits]
+    description: TPE search of the regression fine-tuning's learning rate and dropout (median pruning).
+    params:
+      train:
+        <<: *model
+        init_from: public
+        split: { scheme: object_wise_holdout }
+        epochs: 3
+        predictions: false
+        tensorboard: false
+      space:
+        optimizer.lr: { type: log_uniform, low: 1.0e-4, high: 3.0e-3 }
+        dropout: { type: uniform, low: 0.0, high: 0.5 }
+      objective: { metric: accuracy, subset: val, direction: maximize, reduce: best }
+      sampler: { kind: tpe, n_startup_trials: 3 }
+      pruner: { kind: median, n_startup_trials: 2, n_warmup_epochs: 1 }
+      n_trials: 4
+      seed: 11
+  finetune:
+    kind: train
+    inputs: [tune, sim, label, sim_splits]
+    description: The regression head fine-tuned on the simulated scenes from the search's best trial.
+    params:
+      <<: *model
+      init_from: tune
+      split: { scheme: object_wise_holdout }
+      epochs: 20
+      early_stopping_patience: 8
+      optimizer: { kind: adam, lr: 0.0005 }
+  finetune_map:
+    kind: train
+    inputs: [public, sim, label, sim_splits]
+    description: The dense grasp map on the same split, from the pretrained backbone, trained on every trial.
+    params:
+      <<: *model
+      head: grasp_map
+      head_hidden: 64
+      init_from: public
+      split: { scheme: object_wise_holdout }
+      epochs: 20
+      early_stopping_patience: 8
+      optimizer: { kind: adam, lr: 0.001 }
+  evaluate:
+    kind: evaluate
+    inputs: [public, finetune, finetune_map, jacquard, label]
+    description: Every prediction against every ground-truth rectangle of its scene.
+  execute:
+    kind: execute
+    inputs: [finetune, sim, objects]
+    description: Closed loop, the regression model's top-1 grasps on the held-out objects executed by the simulated gripper.
+    params:
+      subset: val
+      gripper: { urdf: ../../../shared/data/gripper/pick-place-robot/urdf/robotiq_2f_85.urdf }
+  execute_map:
+    kind: execute
+    inputs: [finetune_map, sim, objects]
+    description: Closed loop, the grasp map's top-1 grasps on the held-out objects.
+    params:
+      subset: val
+      gripper: { urdf: ../../../shared/data/gripper/pick-place-robot/urdf/robotiq_2f_85.urdf }
+  report:
+    kind: report
+    inputs: [jacquard, splits, sim, label, sim_splits, public, tune, finetune, finetune_map, evaluate, execute, execute_map]
+    params: { title: grasp Mars study (2-core machine) }
