@@ -139,7 +139,9 @@ pub fn loss(out: &Tensor, t: &MapTargets) -> candle_core::Result<(Tensor, Tensor
     let wsum = t.quality_weight.sum_all()?;
     let q_loss = (bce * &t.quality_weight)?.sum_all()?.broadcast_div(&wsum)?;
     let geo = out.narrow(0, 1, MAP_CHANNELS - 1)?;
-    let diff = (geo - &t.geometry)?.sqr()?.broadcast_mul(&t.geometry_mask.unsqueeze(0)?)?;
+    let diff = (geo - &t.geometry)?
+        .sqr()?
+        .broadcast_mul(&t.geometry_mask.unsqueeze(0)?)?;
     let denom = (t.positives.max(1) * (MAP_CHANNELS - 1)) as f64;
     let mse = (diff.sum_all()? / denom)?;
     let loss = (q_loss + (&mse * f64::from(GEOMETRY_WEIGHT))?)?;
@@ -192,7 +194,10 @@ mod tests {
         let bad = GraspRect::new(20.0, 20.0, 8.0, 4.0, -1.0);
         let both = GraspRect::new(21.0, 22.0, 16.0, 4.0, 1.0);
         let t = targets(
-            &[vec![(ok, true), (bad, false)], vec![(bad, false), (both, true)]],
+            &[
+                vec![(ok, true), (bad, false)],
+                vec![(bad, false), (both, true)],
+            ],
             s,
             &Device::Cpu,
         )
@@ -203,9 +208,18 @@ mod tests {
         // (5, 9) → cell (1, 2); (20, 20) and (21, 22) → cell (5, 5).
         assert_eq!((q[0][2][1], w[0][2][1]), (1.0, 1.0));
         assert_eq!((q[0][5][5], w[0][5][5]), (0.0, 1.0));
-        assert_eq!((q[1][5][5], w[1][5][5]), (1.0, 1.0), "a success wins its cell");
+        assert_eq!(
+            (q[1][5][5], w[1][5][5]),
+            (1.0, 1.0),
+            "a success wins its cell"
+        );
         assert_eq!((q[0][0][0], w[0][0][0]), (0.0, BACKGROUND_WEIGHT));
-        let g = t.geometry.reshape((8, 8, 8)).unwrap().to_vec3::<f32>().unwrap();
+        let g = t
+            .geometry
+            .reshape((8, 8, 8))
+            .unwrap()
+            .to_vec3::<f32>()
+            .unwrap();
         // Channel-major: geometry[ch · N + b].
         assert!((g[0][2][1] - (0.6f32).cos()).abs() < 1e-6);
         assert!((g[2][2][1] - (0.6f32).sin()).abs() < 1e-6);
@@ -241,8 +255,12 @@ mod tests {
         let s = 16u32;
         let rects = vec![(GraspRect::new(6.0, 6.0, 4.0, 2.0, 0.5), true)];
         let t = targets(&[rects], s, &Device::Cpu).unwrap();
-        let zeros = Tensor::zeros((MAP_CHANNELS, 1, 4, 4), candle_core::DType::F32, &Device::Cpu)
-            .unwrap();
+        let zeros = Tensor::zeros(
+            (MAP_CHANNELS, 1, 4, 4),
+            candle_core::DType::F32,
+            &Device::Cpu,
+        )
+        .unwrap();
         let (l0, _) = loss(&zeros, &t).unwrap();
         // A map that says "grasp here" in the positive cell and "no grasp" elsewhere, with the
         // right geometry.

@@ -733,8 +733,7 @@ impl ResNet {
         let p = top.expect("four stages");
         let h = self.conv(&m.smooth, &p)?;
         let h = self.bn(&m.bn, &h, train_bn, true)?;
-        self.conv(&m.out, &h)?
-            .broadcast_add(m.out_bias.as_tensor())
+        self.conv(&m.out, &h)?.broadcast_add(m.out_bias.as_tensor())
     }
 
     /// The head on pooled features: `fc.3(dropout(relu(fc.0(f))))`.

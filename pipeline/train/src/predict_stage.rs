@@ -64,7 +64,11 @@ impl StageKind for PredictStage {
         "predict the scenes of its inputs with a saved checkpoint (a folder written by a train stage); writes predictions"
     }
 
-    fn validate(&self, p: &PredictParams, _inputs: &BTreeMap<String, String>) -> Result<(), String> {
+    fn validate(
+        &self,
+        p: &PredictParams,
+        _inputs: &BTreeMap<String, String>,
+    ) -> Result<(), String> {
         if p.batch_size == 0 {
             return Err("batch_size must be at least 1".into());
         }
@@ -124,7 +128,9 @@ fn run_predict(p: &PredictParams, ctx: &StageContext) -> Result<(), TrainError> 
         scenes.retain(|s| keep.contains(s.scene_id.as_str()));
     }
     if scenes.is_empty() {
-        return Err(TrainError::Data("no scenes to predict among the inputs".into()));
+        return Err(TrainError::Data(
+            "no scenes to predict among the inputs".into(),
+        ));
     }
     ctx.info(format!(
         "{} scenes with {} ({:?} {:?} head, {}×{} {:?})",

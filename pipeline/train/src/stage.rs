@@ -281,11 +281,13 @@ impl TrainParams {
             return Err("weights and init_from: give one, not both".into());
         }
         if self.freeze == Freeze::Backbone && self.weights.is_none() && self.init_from.is_none() {
-            return Err("freeze: backbone needs a trained backbone: give `weights:` (a torchvision \
+            return Err(
+                "freeze: backbone needs a trained backbone: give `weights:` (a torchvision \
                         .pth or .safetensors file, e.g. ImageNet's) or `init_from:` a trained \
                         stage; a randomly initialised backbone that never trains learns nothing \
                         useful (use `freeze: none` to train the whole network)"
-                .into());
+                    .into(),
+            );
         }
         if let Some(p) = &self.plateau
             && !(p.factor > 0.0 && p.factor < 1.0)
@@ -677,7 +679,11 @@ pub fn run_train(
         } else if theirs.arch == cfg.arch && theirs.input == cfg.input {
             // Another head on the same backbone (e.g. a grasp map after a regression phase):
             // the backbone transfers, the head starts from its initialisation.
-            weights::load_file(&model, &dir.join(weights::WEIGHTS_FILE), LoadScope::Backbone)?;
+            weights::load_file(
+                &model,
+                &dir.join(weights::WEIGHTS_FILE),
+                LoadScope::Backbone,
+            )?;
             info(format!(
                 "initialised the backbone from `{from}`'s best checkpoint ({}); its head \
                  ({:?}, {} hidden, {:?}) differs from this stage's, which starts random",

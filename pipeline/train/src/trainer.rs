@@ -14,8 +14,8 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::TrainError;
 use crate::data::{self, LoaderConfig, SceneItem};
-use crate::metrics::{self, Tally};
 use crate::grasp_map;
+use crate::metrics::{self, Tally};
 use crate::model::{HeadKind, Mode, ResNet};
 use crate::optim::{EarlyStopping, Optim, OptimizerConfig, Plateau, PlateauConfig};
 use crate::target::{self, LossConfig};

@@ -8,6 +8,17 @@ use grasp_engine::{Plan, Registry, RunOptions, StageContext, StageError, StageKi
 use grasp_schema::{MetricRecord, PredictionRecord, SplitRecord, Table};
 use grasp_train::model::{Mode, ResNet};
 use grasp_train::{Train, synth, weights};
+
+fn run_quiet(plan: &Plan) -> grasp_engine::RunSummary {
+    grasp_engine::run(
+        plan,
+        &RunOptions {
+            quiet: true,
+            ..RunOptions::default()
+        },
+    )
+    .unwrap()
+}
 use serde::{Deserialize, Serialize};
 
 /// Test-only: writes `n` synthetic scenes with an image-wise holdout split (every 4th scene
@@ -52,7 +63,9 @@ impl StageKind for Synth {
 
 fn registry() -> Registry {
     let mut r = Registry::new();
-    r.register(Synth).register(Train);
+    r.register(Synth)
+        .register(Train)
+        .register(grasp_train::PredictStage);
     r
 }
 
@@ -80,7 +93,10 @@ fn a_frozen_random_backbone_is_refused() {
     let yaml = pipeline().replace("weights: init/model.safetensors, ", "");
     std::fs::write(&path, yaml).unwrap();
     let err = Plan::load(&path, &registry()).unwrap_err().to_string();
-    assert!(err.contains("freeze: backbone needs a trained backbone"), "{err}");
+    assert!(
+        err.contains("freeze: backbone needs a trained backbone"),
+        "{err}"
+    );
     assert!(err.contains("head"), "{err}");
 }
 
@@ -252,7 +268,10 @@ fn head_then_full_writes_metrics_predictions_checkpoints_and_events() {
     };
     let (text, head_log) = (log_of("full"), log_of("head"));
     assert!(text.contains("initialised from `head`"), "{text}");
-    assert!(head_log.contains("loaded 72 backbone tensors"), "{head_log}");
+    assert!(
+        head_log.contains("loaded 72 backbone tensors"),
+        "{head_log}"
+    );
 }
 
 #[test]
@@ -271,4 +290,116 @@ fn validation_names_bad_params() {
     assert!(bad("optimizer: { lr: -1 }", "data").contains("optimizer.lr"));
     assert!(bad("epochz: 3", "data").contains("epochz"));
     assert!(bad("optimizer: { kind: adam, nesterov: true }", "data").contains("nesterov"));
+}
+
+/// A model from outside the pipeline: a `predict` stage given a train stage's folder of another
+/// workspace predicts what that stage's best checkpoint predicted, scene for scene; a grasp-map
+/// model trains and predicts through the same stages; a folder without a model is refused.
+#[test]
+fn a_saved_checkpoint_predicts_in_another_pipeline() {
+    let dir = tempfile::tempdir().unwrap();
+    let first = dir.path().join("train.yaml");
+    let model64 = MODEL.replace("image_size: 48", "image_size: 64");
+    std::fs::write(
+        &first,
+        format!(
+            "workspace: ws
+stages:
+  data: {{ kind: synth, params: {{ n: 16, size: 64, seed: 4 }} }}
+  t:
+    kind: train
+    inputs: [data]
+    params: {{ {MODEL}, epochs: 2, split: {{ scheme: image_wise_holdout }}, seed: 1 }}
+  m:
+    kind: train
+    inputs: [data]
+    params: {{ {model64}, head: grasp_map, epochs: 2, split: {{ scheme: image_wise_holdout }}, seed: 1 }}
+"
+        ),
+    )
+    .unwrap();
+    let plan = Plan::load(&first, &registry()).unwrap();
+    let s = run_quiet(&plan);
+    assert!(s.stages.iter().all(|s| s.outcome.label() == "done"));
+    let second = dir.path().join("new.yaml");
+    std::fs::write(
+        &second,
+        "workspace: ws2
+stages:
+  data: { kind: synth, params: { n: 16, size: 64, seed: 4 } }
+  saved: { kind: predict, inputs: [data], params: { checkpoint: ws/stages/t, split: { scheme: image_wise_holdout }, subset: val } }
+  saved_map: { kind: predict, inputs: [data], params: { checkpoint: ws/stages/m } }
+",
+    )
+    .unwrap();
+    let plan2 = Plan::load(&second, &registry()).unwrap();
+    let s = run_quiet(&plan2);
+    assert!(
+        s.stages.iter().all(|s| s.outcome.label() == "done"),
+        "{:?}",
+        s.stages
+            .iter()
+            .map(|s| s.outcome.clone())
+            .collect::<Vec<_>>()
+    );
+    let ours: Vec<PredictionRecord> =
+        grasp_io::read_records(&version_dir(&plan2, "saved").join("predictions")).unwrap();
+    let theirs: Vec<PredictionRecord> =
+        grasp_io::read_records(&version_dir(&plan, "t").join("predictions")).unwrap();
+    let best: BTreeMap<&str, &PredictionRecord> = theirs
+        .iter()
+        .filter(|p| p.checkpoint == "best" && p.subset == "val")
+        .map(|p| (p.scene_id.as_str(), p))
+        .collect();
+    assert_eq!(ours.len(), 4, "the val quarter of 16 scenes");
+    for p in &ours {
+        let b = best[p.scene_id.as_str()];
+        assert_eq!((p.subset.as_str(), p.checkpoint.as_str()), ("val", "best"));
+        for (a, b) in [
+            (p.x_px, b.x_px),
+            (p.y_px, b.y_px),
+            (p.width_px, b.width_px),
+            (p.theta_rad, b.theta_rad),
+        ] {
+            assert!((a - b).abs() < 1e-6, "{p:?} vs {b:?}");
+        }
+    }
+    let map: Vec<PredictionRecord> =
+        grasp_io::read_records(&version_dir(&plan2, "saved_map").join("predictions")).unwrap();
+    assert_eq!(map.len(), 16);
+    assert!(map.iter().all(|p| p.subset == "test" && p.width_px >= 1.0));
+    // Grasp-map cells are 4 px: every top-1 centre is a cell centre.
+    assert!(
+        map.iter()
+            .all(|p| (p.x_px - 2.0) % 4.0 == 0.0 && (p.y_px - 2.0) % 4.0 == 0.0)
+    );
+
+    let bad = dir.path().join("bad.yaml");
+    std::fs::write(
+        &bad,
+        "workspace: ws3\nstages:\n  data: { kind: synth, params: { n: 2, size: 64, seed: 4 } }\n  p: { kind: predict, inputs: [data], params: { checkpoint: nowhere } }\n",
+    )
+    .unwrap();
+    let plan3 = Plan::load(&bad, &registry()).unwrap();
+    let err = grasp_engine::run(
+        &plan3,
+        &RunOptions {
+            quiet: true,
+            ..RunOptions::default()
+        },
+    )
+    .err()
+    .map(|e| format!("{e:#}"))
+    .unwrap_or_default();
+    let failed = err.contains("has no model.json")
+        || std::fs::read_dir(plan3.workspace.logs_dir().join("p"))
+            .map(|d| {
+                d.filter_map(Result::ok).any(|e| {
+                    std::fs::read_to_string(e.path())
+                        .unwrap_or_default()
+                        .contains("has no model.json")
+                })
+            })
+            .unwrap_or(false);
+    assert!(failed, "{err}");
 }
