@@ -340,7 +340,12 @@ pub fn antipodal_grasp(
     let limit = 4.0 * radius + 8.0;
     let reach = |sign: f64| {
         let mut t = 0.0;
-        while t < limit && obj.inside(frame, px + sign * (t + step) * dx, py + sign * (t + step) * dy)
+        while t < limit
+            && obj.inside(
+                frame,
+                px + sign * (t + step) * dx,
+                py + sign * (t + step) * dy,
+            )
         {
             t += step;
         }
