@@ -470,6 +470,35 @@ impl Report {
                 )?);
             }
         }
+        if self.has(&queries::LABEL_YIELD) {
+            let f = self.query(queries::LABEL_YIELD.sql).await?;
+            if !f.is_empty() {
+                let (object, sampler, liftable) =
+                    (f.str("object_id"), f.str("sampler"), f.bool("liftable"));
+                let unliftable: BTreeSet<&String> = (0..f.len())
+                    .filter(|&i| sampler[i] == "all" && liftable[i] == Some(false))
+                    .map(|i| &object[i])
+                    .collect();
+                blocks.push(Block::Heading(
+                    "Simulated labels: successes per object and sampler".into(),
+                ));
+                if !unliftable.is_empty() {
+                    blocks.push(Block::Note(format!(
+                        "Never lifted by any trial, so no positive label (e.g. wider than the gripper opens): {}. Their scenes are left out of rectangle accuracy (no positive ground truth), not counted as model failures.",
+                        unliftable
+                            .iter()
+                            .map(|s| s.as_str())
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    )));
+                }
+                blocks.push(Block::Table {
+                    caption: "Monte-Carlo label trials (label_source sim_trial) per object and grasp sampler (reference: the reference's random draw; antipodal: proposals across the object; all: every sampler): scenes, trials, successes, success rate, scenes with at least one success, and whether any trial lifted the object".into(),
+                    html: html::table(&f, self.params.table_rows),
+                    sql: vec![shown(&queries::LABEL_YIELD)],
+                });
+            }
+        }
         if self.has(&queries::SPLIT_COUNTS) {
             let f = self.query(queries::SPLIT_COUNTS.sql).await?;
             blocks.push(Block::Heading("Splits".into()));
@@ -922,6 +951,7 @@ impl Report {
                 p.value_labels.push(rate_label(k, n));
                 if let Some((trials, lifted, b_lo, b_hi)) = &base_cols {
                     let (bn, bk) = (trials[i].unwrap_or_default(), lifted[i].unwrap_or_default());
+                    // The label stage's trials of the reference's random sampler.
                     p.categories.push("random trials, same scenes".into());
                     p.values.push(if bn > 0 {
                         100.0 * bk as f64 / bn as f64
@@ -988,7 +1018,7 @@ impl Report {
                 "closed-loop",
                 &bars,
                 "Simulated grasp success",
-                "Left: the share of each model's executed top-1 predictions that lifted the object (blue), beside the share of the random Monte-Carlo grasp trials that labelled the same scenes (orange: the baseline a model must beat); whiskers are 95 % Wilson score intervals, labels give lifted/executed. Right, when an evaluate stage is an input: the rectangle metric of the same predictions, over those whose scene has a positive label (Wilson interval likewise).".into(),
+                "Left: the share of each model's executed top-1 predictions that lifted the object (blue), beside the share of the random Monte-Carlo grasp trials (the reference's sampler) that labelled the same scenes (orange: the baseline a model must beat); whiskers are 95 % Wilson score intervals, labels give lifted/executed. Right, when an evaluate stage is an input: the rectangle metric of the same predictions, over those whose scene has a positive label (Wilson interval likewise).".into(),
                 sql,
             )?);
         }
@@ -1234,11 +1264,20 @@ impl Report {
     async fn overlays(&mut self) -> Result<Vec<Block>, StageError> {
         let n = self.params.overlays;
         let sql = format!(
-            "-- Per run and subset, up to {n} predictions of the run's latest epoch, with their best match.
+            "-- Per run and subset, up to {n} predictions of one checkpoint, with their best match: the
+-- best checkpoint (the model the stage hands on), else the latest epoch's. One tile per scene.
 -- evaluated: whether the evaluate stage took the prediction's run and phase at all; n_gt: the
 -- positive ground-truth rectangles evaluate matched it with (0: none in its inputs).
-WITH latest AS (
-  SELECT run_id, max(epoch) AS epoch FROM predictions GROUP BY run_id
+WITH chosen AS (
+  SELECT run_id, epoch, checkpoint FROM (
+    SELECT run_id, epoch, checkpoint,
+           row_number() OVER (
+             PARTITION BY run_id
+             ORDER BY CASE WHEN checkpoint = 'best' THEN 0 ELSE 1 END, epoch DESC,
+                      CASE checkpoint WHEN 'last' THEN 0 WHEN 'middle' THEN 1 ELSE 2 END
+           ) AS r
+    FROM (SELECT DISTINCT run_id, epoch, checkpoint FROM predictions)
+  ) WHERE r = 1
 ),
 evaluated AS (
   SELECT DISTINCT run_id, phase FROM matches
@@ -1255,8 +1294,9 @@ best AS (
 picked AS (
   SELECT p.run_id, p.phase, p.epoch, p.checkpoint, p.subset, p.scene_id,
          p.x_px, p.y_px, p.width_px, p.jaw_px, p.theta_rad,
-         row_number() OVER (PARTITION BY p.run_id, p.subset ORDER BY p.scene_id, p.checkpoint) AS k
-  FROM predictions p JOIN latest l ON l.run_id = p.run_id AND l.epoch = p.epoch
+         row_number() OVER (PARTITION BY p.run_id, p.subset ORDER BY p.scene_id) AS k
+  FROM predictions p
+  JOIN chosen c ON c.run_id = p.run_id AND c.epoch = p.epoch AND c.checkpoint = p.checkpoint
 ),
 -- One copy of each scene (the label stage publishes the scenes of simulate again).
 scene AS (

@@ -212,8 +212,9 @@ impl StageKind for FakeExecute {
 }
 
 /// A stand-in for the label stage: publishes its input's scenes again (as `label` does with
-/// the scenes of `simulate`) and four random-grasp trials per scene (`sim_trial`), the first
-/// lifted, so the random-trial baseline is 25 %.
+/// the scenes of `simulate`) and five trials per scene (`sim_trial`): four of the reference's
+/// random sampler, the first lifted, so the random-trial baseline is 25 %, and one antipodal
+/// proposal, not lifted, which the baseline leaves out (every sampler: 20 %).
 struct FakeLabel;
 
 impl StageKind for FakeLabel {
@@ -230,7 +231,7 @@ impl StageKind for FakeLabel {
         let trials: Vec<GraspRecord> = scenes
             .iter()
             .flat_map(|s| {
-                (0..4u32).map(|k| GraspRecord {
+                (0..5u32).map(|k| GraspRecord {
                     scene_id: s.scene_id.clone(),
                     grasp_index: 10_000 + k,
                     x_px: f64::from(s.width_px) / 2.0,
@@ -241,7 +242,17 @@ impl StageKind for FakeLabel {
                     success: k == 0,
                     label_source: "sim_trial".into(),
                     score: None,
-                    trial: None,
+                    trial: Some(grasp_schema::TrialDetails {
+                        opening_m: 0.08,
+                        grasp_depth_m: 0.4,
+                        contact_left: k == 0,
+                        contact_right: k == 0,
+                        lifted_height_m: if k == 0 { 0.1 } else { 0.0 },
+                        steps: 300,
+                        seed: u64::from(k),
+                        // The last trial of each scene is an antipodal proposal: no baseline.
+                        sampler: if k == 4 { "antipodal" } else { "reference" }.into(),
+                    }),
                 })
             })
             .collect();
@@ -502,21 +513,38 @@ stages:
     assert_ne!(cells[1], "0", "n_no_positive of cornell: {cells:?}");
     assert_eq!(cells[3], "NULL", "accuracy of cornell: {cells:?}");
     // The dataset card counts the 18 Jacquard views once, although the label stage publishes
-    // them again, and its grasps count once each: 2172 dataset rectangles + 4 trials a view.
+    // them again, and its grasps count once each: 2172 dataset rectangles + 5 trials a view.
     assert!(
         html.contains("<td class=\"t\">jacquard</td><td>18</td>"),
         "jacquard counted once"
     );
-    assert!(html.contains(&format!("<td>{}</td>", 2172 + 4 * 18)));
+    assert!(html.contains(&format!("<td>{}</td>", 2172 + 5 * 18)));
     // Overlays: other-run's tiles say that evaluate did not take it; their ground truth is drawn.
     assert!(html.contains("not scored because the evaluate stage did not take phase `full`"));
     // Closed loop: the sample size, the Wilson interval and the random-trial baseline (1 in 4).
     assert!(html.contains("SQL: sql/closed_loop_baseline.sql"));
     assert!(html.contains("<th>baseline_rate</th>") && html.contains("<th>success_lo</th>"));
-    assert!(
-        html.contains("<td>0.250</td>"),
-        "the baseline of 1 lifted trial in 4"
+    let baseline = html
+        .split("SQL: sql/closed_loop_baseline.sql")
+        .find(|part| part.contains("<th>baseline_rate</th>"))
+        .expect("the baseline table");
+    let row = baseline.split("<tr>").nth(2).expect("a row");
+    let cells: Vec<&str> = row
+        .split("<td")
+        .skip(1)
+        .map(|c| c.split('>').nth(1).unwrap().trim_end_matches("</td"))
+        .collect();
+    // n_trials, n_trials_lifted, baseline_rate (the reference sampler's 1 in 4), and all_rate
+    // (1 in 5 with the antipodal proposal) last.
+    let at = |k: usize| cells[k];
+    assert_eq!(
+        (at(11), at(13), at(18)),
+        ("40", "0.250", "0.200"),
+        "{cells:?}"
     );
+    // Label yield per object and sampler: reference trials lift 1 in 4, antipodal ones never.
+    assert!(html.contains("Simulated labels: successes per object and sampler"));
+    assert!(html.contains("<td class=\"t\">antipodal</td>"));
     // The samples are distinct scenes.
     let inputs: Vec<grasp_engine::InputOutput> = ["jacquard", "cornell", "graspnet", "label"]
         .iter()

@@ -81,32 +81,54 @@ fn to_px(r: &GraspRect, scale: f64, ox: i32, oy: i32) -> Vec<(i32, i32)> {
 }
 
 impl ImageGrid {
-    fn layout(&self) -> (usize, usize, u32, u32) {
+    /// Scale (tile pixels per image pixel) and thumbnail size of each tile.
+    fn thumbs(&self) -> Vec<(f64, u32, u32)> {
+        self.tiles
+            .iter()
+            .map(|t| {
+                let (iw, ih) = t.image.dimensions();
+                let scale = f64::from(self.tile_px) / f64::from(iw.max(ih).max(1));
+                (
+                    scale,
+                    ((f64::from(iw) * scale).round() as u32).max(1),
+                    ((f64::from(ih) * scale).round() as u32).max(1),
+                )
+            })
+            .collect()
+    }
+
+    /// Columns, the top of each row (and the canvas height last), and the canvas width: a row
+    /// is as tall as its tallest thumbnail, so landscape images leave no gaps.
+    fn layout(&self, thumbs: &[(f64, u32, u32)]) -> (usize, Vec<u32>, u32) {
         let cols = self.columns.clamp(1, self.tiles.len().max(1));
         let rows = self.tiles.len().div_ceil(cols).max(1);
         let w = PAD + cols as u32 * (self.tile_px + PAD);
-        let h = HEADER + rows as u32 * (self.tile_px + LABEL + PAD) + PAD;
-        (cols, rows, w.max(640), h)
+        let mut tops = vec![HEADER];
+        for r in 0..rows {
+            let tallest = thumbs
+                .iter()
+                .skip(r * cols)
+                .take(cols)
+                .map(|t| t.2)
+                .max()
+                .unwrap_or(self.tile_px);
+            tops.push(tops[r] + tallest + LABEL + PAD);
+        }
+        *tops.last_mut().expect("one row at least") += PAD;
+        (cols, tops, w.max(640))
     }
 
     /// Writes the grid as a PNG.
     pub fn write_png(&self, path: &Path) -> Result<(u32, u32), PlotError> {
         crate::font::ensure().map_err(PlotError::Font)?;
-        let (cols, _, w, h) = self.layout();
+        let thumbs = self.thumbs();
+        let (cols, tops, w) = self.layout(&thumbs);
+        let h = *tops.last().expect("canvas height");
         let mut canvas = RgbImage::from_pixel(w, h, image::Rgb([255, 255, 255]));
         let mut placed = Vec::new();
-        for (k, t) in self.tiles.iter().enumerate() {
-            let (c, r) = ((k % cols) as u32, (k / cols) as u32);
-            let (x0, y0) = (
-                PAD + c * (self.tile_px + PAD),
-                HEADER + r * (self.tile_px + LABEL + PAD),
-            );
-            let (iw, ih) = t.image.dimensions();
-            let scale = f64::from(self.tile_px) / f64::from(iw.max(ih).max(1));
-            let (tw, th) = (
-                ((f64::from(iw) * scale).round() as u32).max(1),
-                ((f64::from(ih) * scale).round() as u32).max(1),
-            );
+        for (k, (t, &(scale, tw, th))) in self.tiles.iter().zip(&thumbs).enumerate() {
+            let (c, r) = ((k % cols) as u32, k / cols);
+            let (x0, y0) = (PAD + c * (self.tile_px + PAD), tops[r]);
             let thumb = image::imageops::resize(&t.image, tw, th, FilterType::Triangle);
             image::imageops::overlay(&mut canvas, &thumb, i64::from(x0), i64::from(y0));
             placed.push((x0, y0, tw, th, scale));
@@ -170,7 +192,7 @@ impl ImageGrid {
                             (g.x_px * scale).round() as i32,
                             (g.y_px * scale).round() as i32,
                         );
-                        let r = MIN_VISIBLE_PX as i32;
+                        let r = (1.5 * MIN_VISIBLE_PX) as i32;
                         area.draw(&Circle::new(c, r, PRED_COLOUR.stroke_width(2)))
                             .map_err(de)
                             .map_err(err)?;
@@ -284,6 +306,10 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("g.png");
         grid.write_png(&path).unwrap();
+        if let Some(out) = std::env::var_os("GRASP_PLOT_OUT") {
+            let name = format!("grid-{}.png", grid.tiles[0].preds.len());
+            std::fs::copy(&path, Path::new(&out).join(name)).unwrap();
+        }
         let img = image::open(&path).unwrap().to_rgb8();
         // Below the legend, inside the tile.
         img.enumerate_pixels()
