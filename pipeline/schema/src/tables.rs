@@ -453,7 +453,7 @@ fn metrics_fields() -> Vec<Field> {
             "accuracy",
             DataType::Float64,
             true,
-            "Share of images correct at IoU > 0.25 and angle < 30°.",
+            "Share of images correct at IoU > 0.25 and angle < 30°, over the images whose scene has at least one positive ground-truth rectangle (the accuracy rule of schemas/README.md).",
         ),
         f(
             "lr",
