@@ -34,11 +34,16 @@ pub enum SqlError {
     Workspace(#[from] grasp_io::IoError),
 }
 
+/// The schema that holds the union tables (`scenes`, `grasps`, …) and `runs`: a name no stage
+/// can have (stage names hold only letters, digits, `_` and `-`), so a stage called `public`
+/// (DataFusion's usual default) gets a schema of its own instead of colliding with the unions.
+pub const UNION_SCHEMA: &str = "all stages";
+
 /// A DataFusion session with grasp's UDFs registered.
 pub fn session() -> SessionContext {
     let config = SessionConfig::new()
         .with_information_schema(true)
-        .with_default_catalog_and_schema("grasp", "public");
+        .with_default_catalog_and_schema("grasp", UNION_SCHEMA);
     let ctx = SessionContext::new_with_config(config);
     udf::register(&ctx);
     ctx
@@ -148,4 +153,39 @@ pub async fn query(ctx: &SessionContext, sql: &str) -> Result<Vec<RecordBatch>, 
         }
     })?;
     Ok(df.collect().await?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Regression: a stage named `public` registered `public.metrics` into the default schema,
+    /// and then the `metrics` union failed with "The table metrics already exists".
+    #[tokio::test]
+    async fn a_stage_named_public_keeps_its_own_schema() {
+        let ctx = session();
+        let catalog = ctx.catalog("grasp").unwrap();
+        catalog
+            .register_schema("public", Arc::new(MemorySchemaProvider::new()))
+            .unwrap();
+        ctx.sql("CREATE TABLE public.metrics AS SELECT 1 AS a")
+            .await
+            .unwrap()
+            .collect()
+            .await
+            .unwrap();
+        ctx.sql("CREATE TABLE metrics AS SELECT 1 AS a UNION ALL SELECT 2")
+            .await
+            .unwrap()
+            .collect()
+            .await
+            .unwrap();
+        let n = query(&ctx, "SELECT count(*) AS n FROM metrics")
+            .await
+            .unwrap();
+        let n = arrow::util::pretty::pretty_format_batches(&n)
+            .unwrap()
+            .to_string();
+        assert!(n.contains("| 2 |"), "{n}");
+    }
 }
