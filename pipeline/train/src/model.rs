@@ -146,7 +146,7 @@ impl AngleEncoding {
 )]
 #[serde(rename_all = "snake_case")]
 pub enum HeadKind {
-    /// The reference: pooled features → `fc.0` → ReLU → dropout → `fc.3`, one rectangle.
+    /// The reference: pooled features → `fc.0` → `ReLU` → dropout → `fc.3`, one rectangle.
     #[default]
     Regression,
     /// A dense grasp map (GG-CNN / GR-ConvNet family): a feature pyramid over the four stages
@@ -281,7 +281,7 @@ pub struct ResNet {
 }
 
 /// The grasp-map decoder: lateral 1×1 convolutions of the four stages summed top-down with
-/// nearest ×2 upsampling (a feature pyramid), a 3×3 convolution + batch norm + ReLU at stride
+/// nearest ×2 upsampling (a feature pyramid), a 3×3 convolution + batch norm + `ReLU` at stride
 /// 4, and a 1×1 output convolution with a bias. Named `fc.map.*`, so it is the model's head
 /// (trained in head-only phases, ignored when backbone weights are loaded).
 struct MapHead {

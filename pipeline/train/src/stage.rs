@@ -257,7 +257,7 @@ impl TrainParams {
                 self.image_size
             ));
         }
-        if self.head == HeadKind::GraspMap && self.image_size % 32 != 0 {
+        if self.head == HeadKind::GraspMap && !self.image_size.is_multiple_of(32) {
             return Err(format!(
                 "image_size: a grasp_map head needs a multiple of 32, got {}",
                 self.image_size

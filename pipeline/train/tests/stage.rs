@@ -392,14 +392,12 @@ stages:
     .map(|e| format!("{e:#}"))
     .unwrap_or_default();
     let failed = err.contains("has no model.json")
-        || std::fs::read_dir(plan3.workspace.logs_dir().join("p"))
-            .map(|d| {
-                d.filter_map(Result::ok).any(|e| {
-                    std::fs::read_to_string(e.path())
-                        .unwrap_or_default()
-                        .contains("has no model.json")
-                })
+        || std::fs::read_dir(plan3.workspace.logs_dir().join("p")).is_ok_and(|d| {
+            d.filter_map(Result::ok).any(|e| {
+                std::fs::read_to_string(e.path())
+                    .unwrap_or_default()
+                    .contains("has no model.json")
             })
-            .unwrap_or(false);
+        });
     assert!(failed, "{err}");
 }

@@ -70,10 +70,9 @@ impl SamplerKind {
     /// The sampler that draws trial `t`.
     pub fn for_trial(self, t: usize) -> DrawnBy {
         match self {
-            SamplerKind::Reference => DrawnBy::Reference,
             SamplerKind::Antipodal => DrawnBy::Antipodal,
-            SamplerKind::Mixed if t % 2 == 0 => DrawnBy::Antipodal,
-            SamplerKind::Mixed => DrawnBy::Reference,
+            SamplerKind::Mixed if t.is_multiple_of(2) => DrawnBy::Antipodal,
+            SamplerKind::Reference | SamplerKind::Mixed => DrawnBy::Reference,
         }
     }
 }
