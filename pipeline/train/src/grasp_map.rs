@@ -10,8 +10,8 @@
 //!   cross-entropy with logits, normalised by the weights' sum. A Monte-Carlo trial is a
 //!   point sample of the grasp-success field, so failures are information, not noise: the
 //!   regression head of the reference throws them away.
-//! - **geometry** (cos 2θ, sin 2θ, width, jaw): on every cell within one cell of a success, the
-//!   mean of the successful rectangles around it, a squared error on those cells only.
+//! - **geometry** (cos 2θ, sin 2θ, width, jaw): the mean of the successful rectangles of that
+//!   cell, a squared error on those cells only.
 //!
 //! The top-1 grasp is the cell of highest quality: its centre, θ = atan2(sin, cos) / 2, and
 //! its width and jaw. Unlike a regressed mean of several valid grasps, it is always one of
@@ -35,9 +35,9 @@ pub struct MapTargets {
     pub quality_weight: Tensor,
     /// cos 2θ, sin 2θ, width / S, jaw / S.
     pub geometry: Tensor,
-    /// 1 where the cell is within one cell of a success, else 0.
+    /// 1 where the cell holds a success, else 0.
     pub geometry_mask: Tensor,
-    /// Cells with a geometry target in the batch.
+    /// Successful cells in the batch.
     pub positives: usize,
 }
 
@@ -74,24 +74,11 @@ fn image_targets(rects: &[(GraspRect, bool)], size: u32) -> [Vec<f32>; 4] {
         if *ok {
             q[k] = 1.0;
             let t = wrap_half_pi(r.theta_rad);
-            let g = [
-                (2.0 * t).cos(),
-                (2.0 * t).sin(),
-                r.width_px / s,
-                r.jaw_px / s,
-            ];
-            // The geometry is taught on the 3×3 cells around the success: the quality map is
-            // smooth, so its maximum often falls next to a labelled cell, whose geometry must
-            // then be trained too (without this the top-1 width and jaw were untrained).
-            for jj in j.saturating_sub(1)..=(j + 1).min(side - 1) {
-                for ii in i.saturating_sub(1)..=(i + 1).min(side - 1) {
-                    let kk = jj * side + ii;
-                    for (ch, v) in g.iter().enumerate() {
-                        geo[ch * n + kk] += v;
-                    }
-                    count[kk] += 1;
-                }
-            }
+            geo[k] += (2.0 * t).cos();
+            geo[n + k] += (2.0 * t).sin();
+            geo[2 * n + k] += r.width_px / s;
+            geo[3 * n + k] += r.jaw_px / s;
+            count[k] += 1;
         }
     }
     let mut mask = vec![0f32; n];
@@ -215,8 +202,7 @@ mod tests {
             &Device::Cpu,
         )
         .unwrap();
-        // Geometry on the 3×3 around each success: 9 cells each (none at an edge here).
-        assert_eq!(t.positives, 18);
+        assert_eq!(t.positives, 2);
         let q = t.quality.to_vec3::<f32>().unwrap();
         let w = t.quality_weight.to_vec3::<f32>().unwrap();
         // (5, 9) → cell (1, 2); (20, 20) and (21, 22) → cell (5, 5).
@@ -240,9 +226,6 @@ mod tests {
         assert!((g[4][2][1] - 8.0 / 32.0).abs() < 1e-6);
         assert!((g[7][5][5] - 4.0 / 32.0).abs() < 1e-6);
         assert_eq!(g[4][5][5], 0.0, "failures have no geometry target");
-        // A neighbour of the first success carries its geometry; a cell two away does not.
-        assert!((g[4][3][2] - 8.0 / 32.0).abs() < 1e-6);
-        assert_eq!(g[4][2][3], 0.0);
     }
 
     #[test]
@@ -283,14 +266,11 @@ mod tests {
         // right geometry.
         let mut d = vec![-6f32; 16];
         d[5] = 6.0;
-        // The right geometry everywhere (it is taught around the positive cell).
         let mut g = vec![0f32; 4 * 16];
-        for k in 0..16 {
-            g[k] = 1.0f32.cos();
-            g[16 + k] = 1.0f32.sin();
-            g[32 + k] = 0.25;
-            g[48 + k] = 0.125;
-        }
+        g[5] = 1.0f32.cos();
+        g[16 + 5] = 1.0f32.sin();
+        g[32 + 5] = 0.25;
+        g[48 + 5] = 0.125;
         d.extend(g);
         let good = Tensor::from_vec(d, (MAP_CHANNELS, 1, 4, 4), &Device::Cpu).unwrap();
         let (l1, mse) = loss(&good, &t).unwrap();

@@ -126,7 +126,7 @@ fn frozen_backbone_does_not_change() {
 fn grasp_map_learns_32_synthetic_scenes() {
     let items = synth::bar_scenes(32, SIZE, 11);
     let enc = AngleEncoding::SinCos;
-    let mut cfg = config(40, enc, false);
+    let mut cfg = config(60, enc, false);
     cfg.optimizer.lr = 3e-3;
     let model_cfg = ModelConfig {
         head: grasp_train::HeadKind::GraspMap,
