@@ -120,6 +120,7 @@ fn grasp(scene_id: &str, i: u32) -> GraspRecord {
             lifted_height_m: 0.25,
             steps: 120,
             seed: 9,
+            sampler: "antipodal".to_owned(),
         }),
     }
 }
