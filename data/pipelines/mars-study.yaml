@@ -21,11 +21,14 @@
 # head phase: `public` trains the whole network. `reference.yaml` is the paper's full
 # configuration (ResNet-50 at 224², 5000 scenes) for bigger machines.
 #
-# What each stage costs on the 2-core machine (release build; measured 2026-12-21, the note of
-# issue 14 has the run): objects a few seconds; sim ≈ 0.25 s a scene; label ≈ 30 trials/s
-# (successful trials run the whole lift, so the antipodal half costs more than random draws);
-# training ≈ 30–40 images/s at 128² (ResNet-18); execute ≈ 1 s a scene; report ≈ 1 min.
-# Whole run: about 45 minutes.
+# What each stage costs on the 2-core machine (release build, measured 2026-12-21 while other work
+# shared the CPU, so read them as upper bounds): objects and public pretraining under 30 s; sim
+# 560 scenes in 3.5 min (0.37 s a scene; 502 kept, the rest rolled off the patch or out of view);
+# label 20,080 trials in 18 min (18.5 trials/s contended; 38 trials/s alone in the quickstart;
+# successful trials run the whole lift, so the antipodal half costs more than random draws);
+# finetune and finetune_map side by side, about 50 s an epoch each (354 training + 148 held-out
+# scenes at 128²), 12 epochs ≈ 11 min; execute ≈ 1 min each; report ≈ 1 min. Whole run: about
+# 37 minutes; label and the epochs are where more of the hour would go.
 #
 # Paths are relative to this file.
 workspace: ../../runs/mars-study
