@@ -344,14 +344,15 @@ mod tests {
     fn consensus_is_the_grasp_most_others_agree_with() {
         let rule = SuccessRule::default();
         // Three grasps across one end of a tube, one across the other end: the consensus is
-        // one of the three (the middle one, nearest their mean), never the lone one.
+        // one of the three (each agrees with the other two; the tie goes to the one nearest
+        // the mean centre of all four, x = 116.5: the third), never the lone one.
         let gts = [
             GraspRect::new(100.0, 50.0, 30.0, 10.0, 1.5),
             GraspRect::new(102.0, 50.0, 32.0, 10.0, 1.45),
             GraspRect::new(104.0, 50.0, 30.0, 10.0, 1.5),
             GraspRect::new(160.0, 50.0, 30.0, 10.0, 1.5),
         ];
-        assert_eq!(consensus_target(&gts, &rule), 1);
+        assert_eq!(consensus_target(&gts, &rule), 2);
         assert_eq!(consensus_target(&gts[..1], &rule), 0);
         // Every positive disagrees: the one nearest the mean centre.
         let apart = [
