@@ -245,7 +245,7 @@ fn stage_names(yaml: &str) -> Vec<String> {
 
 /// Every shipped pipeline (each `data/pipelines/*.yaml`) parses and validates (every param of
 /// every stage) and `grasp status` lists each of its stages; so does a copy in a fresh folder,
-/// where every file it points at (datasets, the reference's ImageNet weights) is missing:
+/// where every file it points at (datasets, the reference's `ImageNet` weights) is missing:
 /// status then says `missing` for every stage instead of failing.
 #[test]
 fn shipped_pipelines_validate() {
