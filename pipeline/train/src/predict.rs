@@ -9,9 +9,7 @@ use image::RgbImage;
 
 use crate::TrainError;
 use crate::data;
-use crate::grasp_map;
-use crate::model::{HeadKind, Mode, ResNet};
-use crate::target;
+use crate::model::{Mode, ResNet};
 use crate::weights;
 
 /// A loaded checkpoint.
@@ -76,12 +74,7 @@ impl Predictor {
         let c = cfg.input.channels();
         let x = Tensor::from_vec(planes, (c, 1, s as usize, s as usize), self.model.device())?;
         let out = self.model.forward_cnhw(&x, Mode::Eval)?;
-        let r = match cfg.head {
-            HeadKind::Regression => {
-                target::decode(&out.to_vec2::<f32>()?[0], f64::from(s), cfg.angle_encoding)
-            }
-            HeadKind::GraspMap => grasp_map::decode(&out, s)?[0].0,
-        };
+        let r = crate::trainer::decode_outputs(&out, cfg.head, s, cfg.angle_encoding)?[0];
         let back = params
             .affine()
             .inverse()

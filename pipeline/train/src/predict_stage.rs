@@ -13,13 +13,13 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
 use grasp_engine::{StageContext, StageError, StageKind};
-use grasp_schema::{PredictionRecord, SceneRecord, SplitRecord, Table};
+use grasp_schema::{SceneRecord, SplitRecord, Table};
 use serde::{Deserialize, Serialize};
 
 use crate::TrainError;
 use crate::data::{self, LoaderConfig, TargetChoice};
 use crate::predict::checkpoint_dir;
-use crate::stage::SplitSelect;
+use crate::stage::{SplitSelect, prediction_rows, read_all, stage_run_id};
 use crate::trainer;
 use crate::weights;
 
@@ -102,18 +102,12 @@ fn run_predict(p: &PredictParams, ctx: &StageContext) -> Result<(), TrainError> 
     }
     let model = weights::load_checkpoint(&dir, &crate::default_device())?;
     let cfg = model.config().clone();
-    let mut scenes: Vec<SceneRecord> = Vec::new();
-    for t in ctx.input_tables(Table::Scenes) {
-        scenes.extend(grasp_io::read_records::<SceneRecord>(&t)?);
-    }
+    let mut scenes: Vec<SceneRecord> = read_all(ctx, Table::Scenes)?;
     // One prediction per scene, whichever inputs repeat it.
     let mut seen = BTreeSet::new();
     scenes.retain(|s| seen.insert(s.scene_id.clone()));
     if let Some(sel) = &p.split {
-        let mut splits: Vec<SplitRecord> = Vec::new();
-        for t in ctx.input_tables(Table::Splits) {
-            splits.extend(grasp_io::read_records::<SplitRecord>(&t)?);
-        }
+        let splits: Vec<SplitRecord> = read_all(ctx, Table::Splits)?;
         let keep: BTreeSet<&str> = splits
             .iter()
             .filter(|r| r.scheme == sel.scheme && r.fold == sel.fold && r.subset == p.subset)
@@ -159,29 +153,15 @@ fn run_predict(p: &PredictParams, ctx: &StageContext) -> Result<(), TrainError> 
     let checkpoint = dir
         .file_name()
         .map_or_else(|| "given".to_owned(), |n| n.to_string_lossy().into_owned());
-    let run_id = format!(
-        "{}-{}",
-        ctx.stage,
-        &ctx.fingerprint[..ctx.fingerprint.len().min(12)]
-    );
     let phase = p.phase.clone().unwrap_or_else(|| ctx.stage.clone());
-    let rows: Vec<PredictionRecord> = preds
-        .iter()
-        .map(|(id, r)| PredictionRecord {
-            run_id: run_id.clone(),
-            phase: phase.clone(),
-            epoch: 0,
-            checkpoint: checkpoint.clone(),
-            subset: p.subset.clone(),
-            scene_id: id.clone(),
-            x_px: r.x_px,
-            y_px: r.y_px,
-            width_px: r.width_px,
-            jaw_px: r.jaw_px,
-            theta_rad: r.theta_rad,
-            score: None,
-        })
-        .collect();
+    let rows = prediction_rows(
+        &stage_run_id(ctx),
+        &phase,
+        0,
+        &checkpoint,
+        &p.subset,
+        &preds,
+    );
     let mut w = ctx.writer(Table::Predictions)?;
     w.write_records(&rows)?;
     w.finish()?;

@@ -398,7 +398,8 @@ impl std::fmt::Debug for TrainRun<'_> {
     }
 }
 
-fn read_all<R: grasp_schema::Record>(
+/// Every row of `table` across the stage's inputs.
+pub(crate) fn read_all<R: grasp_schema::Record>(
     ctx: &StageContext,
     table: Table,
 ) -> Result<Vec<R>, TrainError> {
@@ -407,6 +408,43 @@ fn read_all<R: grasp_schema::Record>(
         out.extend(grasp_io::read_records::<R>(&dir)?);
     }
     Ok(out)
+}
+
+/// The `run_id` column of a stage's tables: its name and the head of its fingerprint.
+pub(crate) fn stage_run_id(ctx: &StageContext) -> String {
+    format!(
+        "{}-{}",
+        ctx.stage,
+        &ctx.fingerprint[..ctx.fingerprint.len().min(12)]
+    )
+}
+
+/// `predictions` rows of top-1 rectangles (scene id, rectangle in the scene's pixels).
+pub(crate) fn prediction_rows(
+    run_id: &str,
+    phase: &str,
+    epoch: u32,
+    checkpoint: &str,
+    subset: &str,
+    preds: &[(String, GraspRect)],
+) -> Vec<PredictionRecord> {
+    preds
+        .iter()
+        .map(|(id, r)| PredictionRecord {
+            run_id: run_id.to_owned(),
+            phase: phase.to_owned(),
+            epoch,
+            checkpoint: checkpoint.to_owned(),
+            subset: subset.to_owned(),
+            scene_id: id.clone(),
+            x_px: r.x_px,
+            y_px: r.y_px,
+            width_px: r.width_px,
+            jaw_px: r.jaw_px,
+            theta_rad: r.theta_rad,
+            score: None,
+        })
+        .collect()
 }
 
 /// Splits items into (train, val) by the split rows.
@@ -533,23 +571,14 @@ impl Observer for StageObserver<'_, '_> {
         let Some(w) = &mut self.predictions else {
             return Ok(());
         };
-        let rows: Vec<PredictionRecord> = preds
-            .iter()
-            .map(|(id, r)| PredictionRecord {
-                run_id: self.run_id.clone(),
-                phase: self.phase.clone(),
-                epoch: epoch as u32,
-                checkpoint: checkpoint.to_owned(),
-                subset: subset.to_owned(),
-                scene_id: id.clone(),
-                x_px: r.x_px,
-                y_px: r.y_px,
-                width_px: r.width_px,
-                jaw_px: r.jaw_px,
-                theta_rad: r.theta_rad,
-                score: None,
-            })
-            .collect();
+        let rows = prediction_rows(
+            &self.run_id,
+            &self.phase,
+            epoch as u32,
+            checkpoint,
+            subset,
+            preds,
+        );
         w.write_records(&rows)?;
         Ok(())
     }
@@ -581,11 +610,7 @@ fn run_stage(params: &TrainParams, ctx: &StageContext) -> Result<(), TrainError>
     let inputs = TrainInputs::read(ctx)?;
     let run = TrainRun {
         out_dir: ctx.out_dir.clone(),
-        run_id: format!(
-            "{}-{}",
-            ctx.stage,
-            &ctx.fingerprint[..ctx.fingerprint.len().min(12)]
-        ),
+        run_id: stage_run_id(ctx),
         phase: ctx.stage.clone(),
         log_prefix: String::new(),
         observer: None,

@@ -16,7 +16,7 @@ use crate::TrainError;
 use crate::data::{self, LoaderConfig, SceneItem};
 use crate::grasp_map;
 use crate::metrics::{self, Tally};
-use crate::model::{HeadKind, Mode, ResNet};
+use crate::model::{AngleEncoding, HeadKind, Mode, ResNet};
 use crate::optim::{EarlyStopping, Optim, OptimizerConfig, Plateau, PlateauConfig};
 use crate::target::{self, LossConfig};
 
@@ -185,18 +185,19 @@ pub fn evaluate(
 pub fn decode_outputs(
     out: &Tensor,
     head: HeadKind,
-    loader: &LoaderConfig,
+    image_size: u32,
+    encoding: AngleEncoding,
 ) -> Result<Vec<GraspRect>, TrainError> {
     Ok(match head {
         HeadKind::Regression => {
-            let s = f64::from(loader.image_size);
+            let s = f64::from(image_size);
             out.detach()
                 .to_vec2::<f32>()?
                 .iter()
-                .map(|row| target::decode(row, s, loader.encoding))
+                .map(|row| target::decode(row, s, encoding))
                 .collect()
         }
-        HeadKind::GraspMap => grasp_map::decode(&out.detach(), loader.image_size)?
+        HeadKind::GraspMap => grasp_map::decode(&out.detach(), image_size)?
             .into_iter()
             .map(|(r, _)| r)
             .collect(),
@@ -216,7 +217,7 @@ fn score_batch(
     tally: &mut Tally,
 ) -> Result<(Option<Tensor>, Vec<GraspRect>), TrainError> {
     let head = model.config().head;
-    let rects = decode_outputs(out, head, loader)?;
+    let rects = decode_outputs(out, head, loader.image_size, loader.encoding)?;
     for (i, r) in rects.iter().enumerate() {
         if batch.gts[i].is_empty() {
             continue;
