@@ -101,7 +101,7 @@ stages:
       <<: *model
       init_from: public
       split: { scheme: object_wise_holdout }
-      epochs: 12
+      epochs: 20
       early_stopping_patience: 6
       optimizer: { kind: adam, lr: 0.0005 }
   finetune_map:
@@ -114,7 +114,7 @@ stages:
       head_hidden: 64
       init_from: public
       split: { scheme: object_wise_holdout }
-      epochs: 12
+      epochs: 20
       early_stopping_patience: 6
       optimizer: { kind: adam, lr: 0.001 }
   evaluate:

@@ -41,7 +41,7 @@ pub trait StageKind: Send + Sync + 'static {
     }
 
     /// External files the stage reads (datasets, meshes), resolved against `base_dir`; their
-    /// sizes and times enter the fingerprint.
+    /// contents (not their times or the folder they sit in) enter the fingerprint.
     fn source_paths(&self, _params: &Self::Params, _base_dir: &Path) -> Vec<PathBuf> {
         Vec::new()
     }

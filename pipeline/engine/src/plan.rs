@@ -7,7 +7,7 @@ use std::sync::Arc;
 use grasp_io::Workspace;
 use serde_json::{Value, json};
 
-use crate::fingerprint::{fingerprint_of, source_digest};
+use crate::fingerprint::{HashCache, fingerprint_of, source_digest};
 use crate::spec::SpecFile;
 use crate::{DynStage, ENGINE_VERSION, EngineError, Registry};
 
@@ -124,6 +124,8 @@ impl Plan {
         // Validate params and fingerprint in dependency order.
         let mut planned: BTreeMap<String, PlannedStage> = BTreeMap::new();
         let mut stages = Vec::new();
+        let workspace = Workspace::new(base_dir.join(&spec.workspace));
+        let mut hashes = HashCache::load(workspace.source_hash_cache());
         for name in order {
             let stage = &spec.stages[&name];
             let kind = registry.get(&stage.kind).expect("checked");
@@ -140,7 +142,7 @@ impl Plan {
                 .iter()
                 .map(|i| (i.clone(), planned[i].fingerprint.clone()))
                 .collect();
-            let source_digest = source_digest(&kind.source_paths(&params, &base_dir));
+            let source_digest = source_digest(&kind.source_paths(&params, &base_dir), &mut hashes);
             let fingerprint = fingerprint_of(&json!({
                 "engine": ENGINE_VERSION,
                 "kind": kind.kind(),
@@ -162,8 +164,9 @@ impl Plan {
             planned.insert(name.clone(), p.clone());
             stages.push(p);
         }
+        hashes.save();
         Ok(Plan {
-            workspace: Workspace::new(base_dir.join(&spec.workspace)),
+            workspace,
             path: file.path.clone(),
             base_dir,
             parallel_stages: spec.parallel_stages.unwrap_or(2).max(1),

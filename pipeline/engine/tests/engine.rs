@@ -121,9 +121,49 @@ impl StageKind for Fail {
     }
 }
 
+/// Writes a split row per line of an external text file (a stand-in for a dataset).
+struct Lines;
+
+#[derive(Debug, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+struct LinesParams {
+    path: PathBuf,
+}
+
+impl StageKind for Lines {
+    type Params = LinesParams;
+    const KIND: &'static str = "lines";
+    fn describe(&self) -> &'static str {
+        "test: a row per line of a file"
+    }
+    fn source_paths(&self, p: &LinesParams, base_dir: &Path) -> Vec<PathBuf> {
+        vec![base_dir.join(&p.path)]
+    }
+    fn run(&self, p: &LinesParams, ctx: &StageContext) -> Result<(), StageError> {
+        let path = ctx.base_dir.join(&p.path);
+        let text = std::fs::read_to_string(&path).map_err(|e| StageError::msg(e.to_string()))?;
+        let rows: Vec<SplitRecord> = text
+            .lines()
+            .map(|l| SplitRecord {
+                scene_id: l.to_owned(),
+                scheme: "test".into(),
+                fold: 0,
+                subset: "train".into(),
+            })
+            .collect();
+        let mut w = ctx.writer(Table::Splits)?;
+        w.write_records(&rows)?;
+        w.finish()?;
+        Ok(())
+    }
+}
+
 fn registry() -> Registry {
     let mut r = Registry::new();
-    r.register(Count).register(Concat).register(Fail);
+    r.register(Count)
+        .register(Concat)
+        .register(Fail)
+        .register(Lines);
     r
 }
 
@@ -362,6 +402,53 @@ fn second_run_skips_and_an_edit_reruns_exactly_the_affected_stages() {
         .unwrap();
     let text = std::fs::read_to_string(p.workspace.root().join(&log.log_path)).unwrap();
     assert!(text.contains("wrote 10 rows"), "{text}");
+}
+
+/// Regression: source files entered the fingerprint by size and mtime, so a re-copied dataset
+/// reran every stage that read it. Rewriting the same bytes or moving the whole project keeps
+/// the stage fresh; a changed byte makes it stale with the reason.
+#[test]
+fn source_files_count_by_content_not_by_time_or_place() {
+    let dir = tempfile::tempdir().unwrap();
+    let project = dir.path().join("project");
+    std::fs::create_dir_all(project.join("data")).unwrap();
+    std::fs::write(project.join("data/items.txt"), "a\nb\n").unwrap();
+    let yaml = "workspace: ws\nstages:\n  l: { kind: lines, params: { path: data/items.txt } }\n  c: { kind: concat, inputs: [l] }\n";
+    let path = write_pipeline(&project, yaml);
+    let s1 = grasp_engine::run(&plan(&path), &quiet()).unwrap();
+    assert_eq!(outcomes(&s1), [("l".into(), "done"), ("c".into(), "done")]);
+
+    std::thread::sleep(Duration::from_millis(20));
+    std::fs::write(project.join("data/items.txt"), "a\nb\n").unwrap();
+    let st = grasp_engine::status(&plan(&path)).unwrap();
+    assert!(st.iter().all(|s| s.2 == StageStatus::Fresh), "{st:?}");
+
+    // The whole project copied elsewhere (as a fresh clone with its data beside it would be).
+    let moved = dir.path().join("moved");
+    copy_tree(&project, &moved);
+    let moved_path = moved.join("pipeline.yaml");
+    let st = grasp_engine::status(&plan(&moved_path)).unwrap();
+    assert!(st.iter().all(|s| s.2 == StageStatus::Fresh), "{st:?}");
+
+    std::fs::write(moved.join("data/items.txt"), "a\nc\n").unwrap();
+    let p = plan(&moved_path);
+    let st = grasp_engine::status(&p).unwrap();
+    assert_eq!(st[0].2, StageStatus::Stale("source files changed".into()));
+    let s2 = grasp_engine::run(&p, &quiet()).unwrap();
+    assert_eq!(outcomes(&s2), [("l".into(), "done"), ("c".into(), "done")]);
+    assert_eq!(rows_of(&p, "c"), ["a", "c"]);
+}
+
+fn copy_tree(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap().flatten() {
+        let target = to.join(e.file_name());
+        if e.file_type().unwrap().is_dir() {
+            copy_tree(&e.path(), &target);
+        } else {
+            std::fs::copy(e.path(), &target).unwrap();
+        }
+    }
 }
 
 #[test]

@@ -91,6 +91,11 @@ impl Workspace {
         self.root.join(".grasp").join("staging")
     }
 
+    /// The engine's cache of source files' content hashes.
+    pub fn source_hash_cache(&self) -> PathBuf {
+        self.root.join(".grasp").join("source-hashes.tsv")
+    }
+
     pub fn lock_path(&self) -> PathBuf {
         self.root.join(".grasp").join("lock")
     }

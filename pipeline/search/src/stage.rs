@@ -172,6 +172,9 @@ pub struct Search;
 impl StageKind for Search {
     type Params = SearchParams;
     const KIND: &'static str = "search";
+    /// 2: the grasp map's output layer starts near zero and its geometry is taught around
+    /// each success ([`grasp_train::grasp_map`]).
+    const VERSION: u32 = 2;
 
     fn describe(&self) -> &'static str {
         "hyper-parameter search over a train stage (random, grid, TPE; median / successive-halving pruning); writes trials and the best trial's train output"

@@ -10,8 +10,16 @@
 //!   cross-entropy with logits, normalised by the weights' sum. A Monte-Carlo trial is a
 //!   point sample of the grasp-success field, so failures are information, not noise: the
 //!   regression head of the reference throws them away.
-//! - **geometry** (cos 2θ, sin 2θ, width, jaw): the mean of the successful rectangles of that
-//!   cell, a squared error on those cells only.
+//! - **geometry** (cos 2θ, sin 2θ, width, jaw): taught on the cell of every successful
+//!   rectangle and on its neighbours within [`GEOMETRY_RADIUS`] cells, each cell's target the
+//!   mean of the successes around it weighted by a Gaussian of their distance (σ = one cell),
+//!   its loss weight the largest of those weights. The top-1 grasp reads the geometry of the
+//!   quality maximum, which need not be a labelled cell: taught only on labelled cells (the
+//!   first version), the cells beside them held untrained widths, and a study's grasp map
+//!   opened 17–43 px on tubes whose successful trials opened 45–100 px (`execute_map`: 50 of
+//!   61 failures closed on nothing). A squared error, width and jaw weighted by
+//!   [`SIZE_WEIGHT`]: as fractions of the input side they vary ~20× less than cos 2θ and
+//!   sin 2θ, and unweighted the model learned their mean.
 //!
 //! The top-1 grasp is the cell of highest quality: its centre, θ = atan2(sin, cos) / 2, and
 //! its width and jaw. Unlike a regressed mean of several valid grasps, it is always one of
@@ -26,6 +34,10 @@ use crate::model::{MAP_CHANNELS, MAP_STRIDE};
 pub const BACKGROUND_WEIGHT: f32 = 0.05;
 /// Loss weight of the geometry terms relative to the quality term.
 pub const GEOMETRY_WEIGHT: f32 = 1.0;
+/// Cells (Chebyshev distance) around a success's cell that learn its geometry.
+pub const GEOMETRY_RADIUS: i64 = 1;
+/// Weight of the width and jaw squared errors relative to cos 2θ and sin 2θ.
+pub const SIZE_WEIGHT: f32 = 10.0;
 
 /// Targets of a batch, each `(N, H, W)` or `(4, N, H, W)` in the model's `(C, N, H, W)`
 /// layout.
@@ -35,10 +47,12 @@ pub struct MapTargets {
     pub quality_weight: Tensor,
     /// cos 2θ, sin 2θ, width / S, jaw / S.
     pub geometry: Tensor,
-    /// 1 where the cell holds a success, else 0.
+    /// Loss weight of each cell's geometry, in [0, 1]: 0 far from every success.
     pub geometry_mask: Tensor,
-    /// Successful cells in the batch.
+    /// Cells holding a successful rectangle's centre, in the batch.
     pub positives: usize,
+    /// Sum of `geometry_mask`.
+    pub geometry_weight_sum: f64,
 }
 
 /// Side of the map of an input of side `size`.
@@ -56,43 +70,66 @@ fn cell(x: f64, y: f64, side: usize) -> Option<(usize, usize)> {
         .then_some((i as usize, j as usize))
 }
 
-/// One image's target planes: quality, weight (side²), geometry (4 · side²), mask (side²).
-fn image_targets(rects: &[(GraspRect, bool)], size: u32) -> [Vec<f32>; 4] {
+/// One image's target planes: quality, weight (side²), geometry (4 · side²), geometry weight
+/// (side²), and the number of cells holding a success.
+fn image_targets(rects: &[(GraspRect, bool)], size: u32) -> ([Vec<f32>; 4], usize) {
     let side = map_side(size);
     let n = side * side;
     let s = f64::from(size);
+    let stride = MAP_STRIDE as f64;
     let mut q = vec![0f32; n];
     let mut w = vec![BACKGROUND_WEIGHT; n];
     let mut geo = vec![0f64; 4 * n];
-    let mut count = vec![0u32; n];
+    let mut wsum = vec![0f64; n];
+    let mut wmax = vec![0f64; n];
     for (r, ok) in rects {
         let Some((i, j)) = cell(r.x_px, r.y_px, side) else {
             continue;
         };
         let k = j * side + i;
         w[k] = 1.0;
-        if *ok {
-            q[k] = 1.0;
-            let t = wrap_half_pi(r.theta_rad);
-            geo[k] += (2.0 * t).cos();
-            geo[n + k] += (2.0 * t).sin();
-            geo[2 * n + k] += r.width_px / s;
-            geo[3 * n + k] += r.jaw_px / s;
-            count[k] += 1;
+        if !*ok {
+            continue;
         }
-    }
-    let mut mask = vec![0f32; n];
-    let mut g = vec![0f32; 4 * n];
-    for k in 0..n {
-        if count[k] > 0 {
-            mask[k] = 1.0;
-            let c = f64::from(count[k]);
-            for ch in 0..4 {
-                g[ch * n + k] = (geo[ch * n + k] / c) as f32;
+        q[k] = 1.0;
+        let t = wrap_half_pi(r.theta_rad);
+        let g = [
+            (2.0 * t).cos(),
+            (2.0 * t).sin(),
+            r.width_px / s,
+            r.jaw_px / s,
+        ];
+        // The rectangle's centre in cell units, against each neighbour's centre.
+        let (cx, cy) = (r.x_px / stride - 0.5, r.y_px / stride - 0.5);
+        for dj in -GEOMETRY_RADIUS..=GEOMETRY_RADIUS {
+            for di in -GEOMETRY_RADIUS..=GEOMETRY_RADIUS {
+                let (ni, nj) = (i as i64 + di, j as i64 + dj);
+                if ni < 0 || nj < 0 || ni >= side as i64 || nj >= side as i64 {
+                    continue;
+                }
+                let d2 = (ni as f64 - cx).powi(2) + (nj as f64 - cy).powi(2);
+                let a = (-0.5 * d2).exp();
+                let nk = nj as usize * side + ni as usize;
+                for (ch, v) in g.iter().enumerate() {
+                    geo[ch * n + nk] += a * v;
+                }
+                wsum[nk] += a;
+                wmax[nk] = wmax[nk].max(a);
             }
         }
     }
-    [q, w, g, mask]
+    let positives = q.iter().filter(|&&v| v > 0.0).count();
+    let mut mask = vec![0f32; n];
+    let mut g = vec![0f32; 4 * n];
+    for k in 0..n {
+        if wsum[k] > 0.0 {
+            mask[k] = wmax[k] as f32;
+            for ch in 0..4 {
+                g[ch * n + k] = (geo[ch * n + k] / wsum[k]) as f32;
+            }
+        }
+    }
+    ([q, w, g, mask], positives)
 }
 
 /// The targets of a batch of images (each with every labelled rectangle in input pixels and
@@ -110,9 +147,11 @@ pub fn targets(
     let mut m = Vec::with_capacity(n_img * plane);
     let mut g = vec![0f32; 4 * n_img * plane];
     let mut positives = 0;
+    let mut geometry_weight_sum = 0.0;
     for (b, rects) in images.iter().enumerate() {
-        let [iq, iw, ig, im] = image_targets(rects, size);
-        positives += im.iter().filter(|&&v| v > 0.0).count();
+        let ([iq, iw, ig, im], p) = image_targets(rects, size);
+        positives += p;
+        geometry_weight_sum += im.iter().map(|&v| f64::from(v)).sum::<f64>();
         q.extend(iq);
         w.extend(iw);
         m.extend(im);
@@ -127,6 +166,7 @@ pub fn targets(
         geometry: Tensor::from_vec(g, (4, n_img, side, side), device)?,
         geometry_mask: Tensor::from_vec(m, (n_img, side, side), device)?,
         positives,
+        geometry_weight_sum,
     })
 }
 
@@ -139,10 +179,13 @@ pub fn loss(out: &Tensor, t: &MapTargets) -> candle_core::Result<(Tensor, Tensor
     let wsum = t.quality_weight.sum_all()?;
     let q_loss = (bce * &t.quality_weight)?.sum_all()?.broadcast_div(&wsum)?;
     let geo = out.narrow(0, 1, MAP_CHANNELS - 1)?;
+    let channel_weight = Tensor::new(&[1f32, 1.0, SIZE_WEIGHT, SIZE_WEIGHT], out.device())?
+        .reshape((MAP_CHANNELS - 1, 1, 1, 1))?;
     let diff = (geo - &t.geometry)?
         .sqr()?
-        .broadcast_mul(&t.geometry_mask.unsqueeze(0)?)?;
-    let denom = (t.positives.max(1) * (MAP_CHANNELS - 1)) as f64;
+        .broadcast_mul(&t.geometry_mask.unsqueeze(0)?)?
+        .broadcast_mul(&channel_weight)?;
+    let denom = t.geometry_weight_sum.max(1.0) * (MAP_CHANNELS - 1) as f64;
     let mse = (diff.sum_all()? / denom)?;
     let loss = (q_loss + (&mse * f64::from(GEOMETRY_WEIGHT))?)?;
     Ok((loss, mse))
@@ -228,6 +271,73 @@ mod tests {
         assert_eq!(g[4][5][5], 0.0, "failures have no geometry target");
     }
 
+    /// The cells around a success learn its geometry with a weight that falls with distance;
+    /// two successes' shared neighbour gets their weighted mean; cells farther than
+    /// [`GEOMETRY_RADIUS`] none.
+    #[test]
+    fn geometry_spreads_to_the_neighbours_of_a_success() {
+        let s = 32u32;
+        // Centre of cell (2, 2) and of cell (4, 2).
+        let a = GraspRect::new(10.0, 10.0, 8.0, 4.0, 0.0);
+        let b = GraspRect::new(18.0, 10.0, 16.0, 4.0, 0.0);
+        let t = targets(&[vec![(a, true), (b, true)]], s, &Device::Cpu).unwrap();
+        assert_eq!(t.positives, 2);
+        let m = t.geometry_mask.to_vec3::<f32>().unwrap();
+        let g = t
+            .geometry
+            .reshape((4, 8, 8))
+            .unwrap()
+            .to_vec3::<f32>()
+            .unwrap();
+        assert_eq!(m[0][2][2], 1.0);
+        assert!((m[0][2][1] - (-0.5f32).exp()).abs() < 1e-6);
+        assert!((m[0][1][1] - (-1.0f32).exp()).abs() < 1e-6);
+        assert_eq!(m[0][2][6], 0.0);
+        assert_eq!(m[0][5][2], 0.0);
+        assert!(
+            (g[2][2][2] - 8.0 / 32.0).abs() < 1e-6,
+            "a's own cell: a only"
+        );
+        assert!((g[2][2][1] - 8.0 / 32.0).abs() < 1e-6);
+        // Cell (3, 2) sits one cell from each: the plain mean.
+        assert!((g[2][2][3] - 12.0 / 32.0).abs() < 1e-6);
+        assert!(
+            (t.geometry_weight_sum - f64::from(m[0].iter().flatten().sum::<f32>())).abs() < 1e-6
+        );
+    }
+
+    /// A width error costs [`SIZE_WEIGHT`] times an angle-channel error of the same size.
+    #[test]
+    fn width_errors_weigh_more_than_angle_errors() {
+        let t = targets(
+            &[vec![(GraspRect::new(6.0, 6.0, 4.0, 2.0, 0.0), true)]],
+            16,
+            &Device::Cpu,
+        )
+        .unwrap();
+        let exact = |bump: Option<usize>| {
+            let mut d = vec![0f32; 16];
+            let mut g = vec![0f32; 4 * 16];
+            g[..16].fill(1.0);
+            g[32..48].fill(0.25);
+            g[48..].fill(0.125);
+            if let Some(ch) = bump {
+                for v in &mut g[ch * 16..(ch + 1) * 16] {
+                    *v += 0.1;
+                }
+            }
+            d.extend(g);
+            let out = Tensor::from_vec(d, (MAP_CHANNELS, 1, 4, 4), &Device::Cpu).unwrap();
+            loss(&out, &t).unwrap().1.to_scalar::<f32>().unwrap()
+        };
+        assert!(exact(None) < 1e-10);
+        let (angle, width) = (exact(Some(1)), exact(Some(2)));
+        assert!(
+            (width / angle - SIZE_WEIGHT).abs() < 1e-3,
+            "{angle} {width}"
+        );
+    }
+
     #[test]
     fn decode_takes_the_quality_maximum() {
         let (n, side) = (2usize, 4usize);
@@ -266,11 +376,12 @@ mod tests {
         // right geometry.
         let mut d = vec![-6f32; 16];
         d[5] = 6.0;
+        // Every cell the right geometry: the success's neighbours learn it too.
         let mut g = vec![0f32; 4 * 16];
-        g[5] = 1.0f32.cos();
-        g[16 + 5] = 1.0f32.sin();
-        g[32 + 5] = 0.25;
-        g[48 + 5] = 0.125;
+        g[..16].fill(1.0f32.cos());
+        g[16..32].fill(1.0f32.sin());
+        g[32..48].fill(0.25);
+        g[48..].fill(0.125);
         d.extend(g);
         let good = Tensor::from_vec(d, (MAP_CHANNELS, 1, 4, 4), &Device::Cpu).unwrap();
         let (l1, mse) = loss(&good, &t).unwrap();

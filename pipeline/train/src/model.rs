@@ -337,7 +337,23 @@ impl Builder<'_> {
         stride: usize,
         pad: usize,
     ) -> candle_core::Result<Conv> {
+        // torchvision's Kaiming normal, fan-out.
         let std = (2.0 / (cout * k * k) as f64).sqrt();
+        self.conv_with_std(name, cout, cin, k, stride, pad, std)
+    }
+
+    /// A convolution whose weights are drawn from N(0, `std`²).
+    #[allow(clippy::too_many_arguments)]
+    fn conv_with_std(
+        &mut self,
+        name: &str,
+        cout: usize,
+        cin: usize,
+        k: usize,
+        stride: usize,
+        pad: usize,
+        std: f64,
+    ) -> candle_core::Result<Conv> {
         let normal = Normal::new(0.0, std).expect("valid std");
         let data = (0..cout * cin * k * k)
             .map(|_| normal.sample(&mut self.rng) as f32)
@@ -482,7 +498,11 @@ impl ResNet {
                 }
                 let smooth = b.conv("fc.map.smooth", d, d, 3, 1, 1)?;
                 let bn = b.bn("fc.map.bn", d)?;
-                let out = b.conv("fc.map.out", MAP_CHANNELS, d, 1, 1, 0)?;
+                // The output layer starts near zero (N(0, 0.01²), as detection heads such as
+                // RetinaNet's do), so the map starts at the priors of its bias below. Kaiming's
+                // fan-out init (σ = √(2/5) for five outputs) made the first maps of a study
+                // open 470 px on average and swamped the quality term with geometry error.
+                let out = b.conv_with_std("fc.map.out", MAP_CHANNELS, d, 1, 1, 0, 0.01)?;
                 // A quality prior of sigmoid(−4) ≈ 2 % (most cells hold no grasp), the
                 // geometry maps at their means (cos 2θ = sin 2θ = 0, width and jaw ≈ S/8).
                 let out_bias = b.var(

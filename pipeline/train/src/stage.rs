@@ -309,6 +309,9 @@ pub struct Train;
 impl StageKind for Train {
     type Params = TrainParams;
     const KIND: &'static str = "train";
+    /// 2: the grasp map's output layer starts near zero and its geometry is taught around
+    /// each success ([`crate::grasp_map`]).
+    const VERSION: u32 = 2;
 
     fn describe(&self) -> &'static str {
         "train a ResNet grasp regressor (Candle) on scenes/grasps/splits; writes checkpoints, metrics, predictions"
