@@ -21,14 +21,24 @@
 # head phase: `public` trains the whole network. `reference.yaml` is the paper's full
 # configuration (ResNet-50 at 224², 5000 scenes) for bigger machines.
 #
-# What each stage costs on the 2-core machine (release build, measured 2026-12-21 while other work
-# shared the CPU, so read them as upper bounds): objects and public pretraining under 30 s; sim
-# 560 scenes in 3.5 min (0.37 s a scene; 502 kept, the rest rolled off the patch or out of view);
-# label 20,080 trials in 18 min (18.5 trials/s contended; 38 trials/s alone in the quickstart;
-# successful trials run the whole lift, so the antipodal half costs more than random draws);
-# finetune and finetune_map side by side, about 50 s an epoch each (354 training + 148 held-out
-# scenes at 128²), 12 epochs ≈ 11 min; execute ≈ 1 min each; report ≈ 1 min. Whole run: about
-# 37 minutes; label and the epochs are where more of the hour would go.
+# What each stage costs on the 2-core machine (release build, measured 2026-12-21 on a cold
+# workspace while three debug builds shared the CPU, so read the training figures as upper
+# bounds): objects, ingest and public pretraining 22 s; sim 560 scenes in 3 min 36 s (502 kept,
+# the rest rolled off the patch or out of view); label 20,080 trials in 8 min 26 s (40 trials/s);
+# finetune (20 epochs) and finetune_map (early stop after 13) side by side, 30 and 25 min
+# (about 50 s an epoch each without the other builds); execute 1 min 21 s, execute_map 2 min
+# 20 s, execute_map_last 2 min 16 s (run after the rest); evaluate 3 s; report 8 s. Whole run:
+# 43 min 35 s, and 2 min 24 s for execute_map_last with the report: about 46 minutes.
+#
+# What it gave (the same run; `grasp sql -w runs/mars-study --file sql/closed_loop_summary.sql`):
+# on the 148 scenes of the 6 held-out objects (5 tubes and the master-chef can, which no 2F-85
+# trial lifted: it is wider than the gripper opens), the grasp map's best checkpoint is right
+# by the rectangle metric on 134 of 135 labelled scenes (99.3 %) and lifts the object in 134 of
+# 148 executions (90.5 %, Wilson 95 % 84.7–94.3; 134 of 135 liftable ones), against 17.4 % for
+# the reference's random trials on the same scenes; the regression head 83.7 % and 38.5 %. The
+# best checkpoint (epoch 6) is picked on these held-out scenes; the last one (epoch 12), which
+# nothing about them chose, is right on 96.3 % and lifts 132 of 148 (89.2 %, 83.2–93.2)
+# (`execute_map_last`).
 #
 # Paths are relative to this file.
 workspace: ../../runs/mars-study
@@ -72,7 +82,6 @@ stages:
       sampling: { trials_per_scene: 40, sampler: mixed }
       gripper: { urdf: ../../../shared/data/gripper/pick-place-robot/urdf/robotiq_2f_85.urdf }
       seed: 11
-      pass_scenes: false
   sim_splits:
     kind: split
     inputs: [sim]
@@ -135,7 +144,15 @@ stages:
     params:
       subset: val
       gripper: { urdf: ../../../shared/data/gripper/pick-place-robot/urdf/robotiq_2f_85.urdf }
+  execute_map_last:
+    kind: execute
+    inputs: [finetune_map, sim, objects]
+    description: The grasp map's last checkpoint, executed the same way; `best` is chosen by the held-out accuracy, `last` by nothing that saw those objects.
+    params:
+      subset: val
+      checkpoint: last
+      gripper: { urdf: ../../../shared/data/gripper/pick-place-robot/urdf/robotiq_2f_85.urdf }
   report:
     kind: report
-    inputs: [jacquard, splits, sim, label, sim_splits, public, finetune, finetune_map, evaluate, execute, execute_map]
+    inputs: [jacquard, splits, sim, label, sim_splits, public, finetune, finetune_map, evaluate, execute, execute_map, execute_map_last]
     params: { title: grasp Mars study (2-core machine) }

@@ -80,7 +80,6 @@ stages:
       sampling: { trials_per_scene: 24, sampler: mixed }
       gripper: { urdf: ../../../shared/data/gripper/pick-place-robot/urdf/robotiq_2f_85.urdf }
       seed: 7
-      pass_scenes: false
       record: { scenes: [0], trials: [0] }
   sim_splits:
     kind: split

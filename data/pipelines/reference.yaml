@@ -77,7 +77,7 @@ stages:
       seed: 2024
   sim_splits:
     kind: split
-    inputs: [label]
+    inputs: [sim]
     description: Object-wise 5-fold split of the simulated scenes.
     params: { scheme: object_wise, k: 5, seed: 2024 }
 
@@ -115,7 +115,7 @@ stages:
       optimizer: { kind: adam, lr: 0.0001 }
   tune:
     kind: search
-    inputs: [full, label, sim_splits]
+    inputs: [full, sim, label, sim_splits]
     description: Hyper-parameter search for the fine-tuning phase (TPE, median pruning); resumes from its trials table.
     params:
       train:
@@ -138,7 +138,7 @@ stages:
       seed: 2024
   finetune:
     kind: train
-    inputs: [tune, label, sim_splits]
+    inputs: [tune, sim, label, sim_splits]
     description: Phase 3, fine-tune on the simulated planetary data from the search's best trial (itself from phase 2's best model).
     params:
       <<: *resnet50

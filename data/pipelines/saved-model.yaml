@@ -38,7 +38,6 @@ stages:
       sampling: { trials_per_scene: 16, sampler: mixed }
       gripper: { urdf: ../../../shared/data/gripper/pick-place-robot/urdf/robotiq_2f_85.urdf }
       seed: 2027
-      pass_scenes: false
   saved:
     kind: predict
     inputs: [sim]

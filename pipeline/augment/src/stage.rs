@@ -160,6 +160,13 @@ fn boxed(e: AugmentError) -> StageError {
 impl StageKind for Augment {
     type Params = AugmentParams;
     const KIND: &'static str = "augment";
+    const WRITES: &'static [&'static str] = &[Table::Scenes.name(), Table::Grasps.name()];
+
+    fn reads(&self, _params: &Self::Params) -> grasp_engine::Reads {
+        grasp_engine::Reads::new()
+            .required(Table::Scenes.name())
+            .required(Table::Grasps.name())
+    }
 
     fn describe(&self) -> &'static str {
         "write augmented copies (one affine per sample: rotate, scale, shift, flip, crop-resize; photometric; depth noise) of its inputs' scenes and grasps"

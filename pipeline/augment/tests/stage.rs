@@ -202,6 +202,10 @@ struct SourceParams {
 impl StageKind for SceneSource {
     type Params = SourceParams;
     const KIND: &'static str = "scene_source";
+    const WRITES: &'static [&'static str] = &[Table::Scenes.name(), Table::Grasps.name()];
+    fn reads(&self, _: &Self::Params) -> grasp_engine::Reads {
+        grasp_engine::Reads::new()
+    }
     fn describe(&self) -> &'static str {
         "test: synthetic scenes and grasps"
     }

@@ -7,6 +7,7 @@ use std::sync::Arc;
 use serde::{Serialize, de::DeserializeOwned};
 use serde_json::Value;
 
+use crate::contract::{Contract, Reads};
 use crate::{StageContext, StageError};
 
 /// A kind of stage (`simulate`, `ingest`, `train`, …).
@@ -21,6 +22,14 @@ pub trait StageKind: Send + Sync + 'static {
 
     /// Bump when the kind's output for the same params changes: it is part of the fingerprint.
     const VERSION: u32 = 1;
+
+    /// Every table and artifact this kind can write: what downstream stages may read from
+    /// it. A stage that commits anything else fails.
+    const WRITES: &'static [&'static str];
+
+    /// What a stage of this kind reads from its inputs, given its params: a pipeline whose
+    /// inputs do not write a required one is refused at validation.
+    fn reads(&self, params: &Self::Params) -> Reads;
 
     /// One line for `grasp run --help` and the JSON Schema.
     fn describe(&self) -> &'static str;
@@ -65,6 +74,10 @@ pub trait DynStage: Send + Sync {
         inputs: &BTreeMap<String, String>,
     ) -> Result<Value, String>;
     fn source_paths(&self, params: &Value, base_dir: &Path) -> Vec<PathBuf>;
+    /// The contract of a stage with these (validated) params.
+    fn contract(&self, params: &Value) -> Contract;
+    /// [`StageKind::WRITES`].
+    fn writes(&self) -> &'static [&'static str];
     fn run(&self, params: &Value, ctx: &StageContext) -> Result<(), StageError>;
 }
 
@@ -99,6 +112,18 @@ impl<K: StageKind> DynStage for Erased<K> {
         serde_json::from_value::<K::Params>(params.clone())
             .map(|p| self.0.source_paths(&p, base_dir))
             .unwrap_or_default()
+    }
+    fn contract(&self, params: &Value) -> Contract {
+        let reads = serde_json::from_value::<K::Params>(params.clone())
+            .map(|p| self.0.reads(&p).0)
+            .unwrap_or_default();
+        Contract {
+            reads,
+            writes: K::WRITES.to_vec(),
+        }
+    }
+    fn writes(&self) -> &'static [&'static str] {
+        K::WRITES
     }
     fn run(&self, params: &Value, ctx: &StageContext) -> Result<(), StageError> {
         let typed: K::Params = serde_json::from_value(params.clone())
@@ -141,5 +166,14 @@ impl Registry {
 
     pub fn kinds(&self) -> impl Iterator<Item = &Arc<dyn DynStage>> {
         self.kinds.values()
+    }
+
+    /// The kinds that can write `name`.
+    pub fn kinds_writing(&self, name: &str) -> Vec<&'static str> {
+        self.kinds
+            .iter()
+            .filter(|(_, k)| k.writes().contains(&name))
+            .map(|(n, _)| *n)
+            .collect()
     }
 }

@@ -16,6 +16,7 @@
 //! Stage kinds implement [`StageKind`] and are collected in a [`Registry`] by the binary.
 
 mod context;
+pub mod contract;
 mod error;
 mod fingerprint;
 mod kind;
@@ -25,6 +26,7 @@ pub mod spec;
 pub mod status;
 
 pub use context::{InputOutput, Shard, StageContext};
+pub use contract::{Contract, Read, Reads};
 pub use error::{EngineError, StageError};
 pub use kind::{DynStage, Registry, StageKind};
 pub use plan::{Plan, PlannedStage};

@@ -7,6 +7,7 @@ use std::sync::Arc;
 use grasp_io::Workspace;
 use serde_json::{Value, json};
 
+use crate::contract::Contract;
 use crate::fingerprint::{HashCache, fingerprint_of, source_digest};
 use crate::spec::SpecFile;
 use crate::{DynStage, ENGINE_VERSION, EngineError, Registry};
@@ -25,6 +26,8 @@ pub struct PlannedStage {
     pub input_fingerprints: BTreeMap<String, String>,
     pub source_digest: Option<String>,
     pub fingerprint: String,
+    /// What it reads and writes.
+    pub contract: Contract,
 }
 
 impl std::fmt::Debug for PlannedStage {
@@ -142,6 +145,21 @@ impl Plan {
                 .iter()
                 .map(|i| (i.clone(), planned[i].fingerprint.clone()))
                 .collect();
+            let contract = kind.contract(&params);
+            let inputs: BTreeMap<String, Contract> = stage
+                .inputs
+                .iter()
+                .map(|i| (i.clone(), planned[i].contract.clone()))
+                .collect();
+            let others: BTreeMap<String, (Contract, &'static str)> = planned
+                .iter()
+                .map(|(n, p)| (n.clone(), (p.contract.clone(), p.kind.kind())))
+                .collect();
+            if let Some(msg) =
+                crate::contract::unmet(&contract, &inputs, &others, |t| registry.kinds_writing(t))
+            {
+                return Err(file.stage_error(&name, msg));
+            }
             let source_digest = source_digest(&kind.source_paths(&params, &base_dir), &mut hashes);
             let fingerprint = fingerprint_of(&json!({
                 "engine": ENGINE_VERSION,
@@ -160,6 +178,7 @@ impl Plan {
                 input_fingerprints,
                 source_digest,
                 fingerprint,
+                contract,
             };
             planned.insert(name.clone(), p.clone());
             stages.push(p);

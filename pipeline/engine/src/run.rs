@@ -7,6 +7,7 @@ use std::sync::Mutex;
 use std::time::{Instant, SystemTime, UNIX_EPOCH};
 
 use grasp_io::{IoError, Manifest, TableWriter, Workspace, WriteOptions, list_parts, row_count};
+use grasp_schema::error::chain;
 use grasp_schema::{RunRecord, Table};
 use indicatif::{MultiProgress, ProgressDrawTarget};
 
@@ -571,7 +572,7 @@ fn execute(
             None,
         ),
         Err(e) => {
-            let msg = error_chain(e.as_ref());
+            let msg = chain(e.as_ref()).to_string();
             tracing::error!(stage = %stage.name, "{msg}");
             (
                 StageOutcome::Failed(msg.clone()),
@@ -588,7 +589,7 @@ fn execute(
     if let Err(e) = record_lineage(
         plan, stage, run_id, label, error, &rows, started_us, ended_us, shard, lineage,
     ) {
-        tracing::error!(stage = %stage.name, "recording lineage: {e}");
+        tracing::error!(stage = %stage.name, "recording lineage: {}", chain(&e));
     }
     StageReport {
         stage: stage.name.clone(),
@@ -597,20 +598,6 @@ fn execute(
         rows,
         seconds: started.elapsed().as_secs_f64(),
     }
-}
-
-fn error_chain(e: &dyn std::error::Error) -> String {
-    let mut s = e.to_string();
-    let mut src = e.source();
-    while let Some(inner) = src {
-        let t = inner.to_string();
-        if !s.contains(&t) {
-            s.push_str(": ");
-            s.push_str(&t);
-        }
-        src = inner.source();
-    }
-    s
 }
 
 /// Tables (sub-folders with Parquet parts) and other files of an output folder.
@@ -761,11 +748,20 @@ fn execute_inner(
             .map_err(|e| Box::new(e) as Box<dyn std::error::Error + Send + Sync>)
     };
     if let Err(e) = result {
-        ctx.warn(format!("failed: {}", error_chain(e.as_ref())));
+        ctx.warn(format!("failed: {}", chain(e.as_ref())));
         let _ = fs::remove_dir_all(&staging);
         return Err(e);
     }
     let (tables, files) = scan_output(&staging)?;
+    // Its contract: downstream validation trusted that the kind writes only what it declares.
+    if let Some(t) = tables.keys().find(|t| !stage.contract.provides(t)) {
+        let _ = fs::remove_dir_all(&staging);
+        return Err(Box::new(crate::StageError::msg(format!(
+            "wrote table `{t}`, which its kind `{}` does not declare (it writes: {})",
+            stage.kind.kind(),
+            stage.contract.writes.join(", ")
+        ))));
+    }
     // Commit: move the version into place, then atomically publish it by the manifest.
     let out_dir = ws.output_dir(&stage.output);
     fs::create_dir_all(&out_dir).map_err(io_err("creating folder", &out_dir))?;

@@ -34,6 +34,10 @@ fn one() -> u32 {
 impl StageKind for Count {
     type Params = CountParams;
     const KIND: &'static str = "count";
+    const WRITES: &'static [&'static str] = &[Table::Splits.name()];
+    fn reads(&self, _: &Self::Params) -> grasp_engine::Reads {
+        grasp_engine::Reads::new()
+    }
     fn describe(&self) -> &'static str {
         "test: writes N rows"
     }
@@ -86,6 +90,10 @@ struct ConcatParams {
 impl StageKind for Concat {
     type Params = ConcatParams;
     const KIND: &'static str = "concat";
+    const WRITES: &'static [&'static str] = &[Table::Splits.name()];
+    fn reads(&self, _: &Self::Params) -> grasp_engine::Reads {
+        grasp_engine::Reads::new().required(Table::Splits.name())
+    }
     fn describe(&self) -> &'static str {
         "test: concatenates inputs"
     }
@@ -106,6 +114,10 @@ struct Fail;
 impl StageKind for Fail {
     type Params = ConcatParams;
     const KIND: &'static str = "fail";
+    const WRITES: &'static [&'static str] = &[Table::Splits.name()];
+    fn reads(&self, _: &Self::Params) -> grasp_engine::Reads {
+        grasp_engine::Reads::new()
+    }
     fn describe(&self) -> &'static str {
         "test: fails"
     }
@@ -133,6 +145,10 @@ struct LinesParams {
 impl StageKind for Lines {
     type Params = LinesParams;
     const KIND: &'static str = "lines";
+    const WRITES: &'static [&'static str] = &[Table::Splits.name()];
+    fn reads(&self, _: &Self::Params) -> grasp_engine::Reads {
+        grasp_engine::Reads::new()
+    }
     fn describe(&self) -> &'static str {
         "test: a row per line of a file"
     }
@@ -163,8 +179,35 @@ fn registry() -> Registry {
     r.register(Count)
         .register(Concat)
         .register(Fail)
-        .register(Lines);
+        .register(Lines)
+        .register(Undeclared);
     r
+}
+
+/// Writes `splits` while declaring it writes nothing: a broken contract.
+struct Undeclared;
+
+impl StageKind for Undeclared {
+    type Params = ConcatParams;
+    const KIND: &'static str = "undeclared";
+    const WRITES: &'static [&'static str] = &[];
+    fn reads(&self, _: &Self::Params) -> grasp_engine::Reads {
+        grasp_engine::Reads::new()
+    }
+    fn describe(&self) -> &'static str {
+        "test: writes a table it does not declare"
+    }
+    fn run(&self, _: &ConcatParams, ctx: &StageContext) -> Result<(), StageError> {
+        let mut w = ctx.writer(Table::Splits)?;
+        w.write_records(&[SplitRecord {
+            scene_id: "x".into(),
+            scheme: "t".into(),
+            fold: 0,
+            subset: "train".into(),
+        }])?;
+        w.finish()?;
+        Ok(())
+    }
 }
 
 fn write_pipeline(dir: &Path, yaml: &str) -> PathBuf {
@@ -260,6 +303,16 @@ fn parse_and_validation_errors_name_file_line_and_stage() {
         "unknown_input",
         parse_err(
             "workspace: ws\nstages:\n  a: { kind: count, params: { rows: 1 } }\n  b: { kind: concat, inputs: [z] }\n"
+        )
+    );
+    insta::assert_snapshot!(
+        "missing_table_no_provider",
+        parse_err("workspace: ws\nstages:\n  a: { kind: concat }\n")
+    );
+    insta::assert_snapshot!(
+        "missing_table_provider_not_an_input",
+        parse_err(
+            "workspace: ws\nstages:\n  a: { kind: count, params: { rows: 1 } }\n  b: { kind: concat, inputs: [] }\n"
         )
     );
     insta::assert_snapshot!(
@@ -449,6 +502,37 @@ fn copy_tree(from: &Path, to: &Path) {
             std::fs::copy(e.path(), &target).unwrap();
         }
     }
+}
+
+/// A stage that writes a table its kind does not declare fails and commits nothing.
+#[test]
+fn a_table_outside_the_contract_is_not_committed() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = write_pipeline(
+        dir.path(),
+        "workspace: ws\nstages:\n  u: { kind: undeclared }\n",
+    );
+    let p = plan(&path);
+    let s = grasp_engine::run(&p, &quiet());
+    let text = match s {
+        Err(e) => e.to_string(),
+        Ok(s) => format!("{:?}", s.stages[0].outcome),
+    };
+    assert!(text.contains("u"), "{text}");
+    let st = grasp_engine::status(&p).unwrap();
+    assert_ne!(st[0].2, StageStatus::Fresh);
+    assert!(p.workspace.read_manifest("u").unwrap().is_none());
+    let runs: Vec<grasp_schema::RunRecord> =
+        grasp_io::read_records(&p.workspace.runs_dir()).unwrap();
+    let failed = runs.iter().find(|r| r.stage == "u").unwrap();
+    assert!(
+        failed
+            .error
+            .as_deref()
+            .is_some_and(|e| e
+                .contains("wrote table `splits`, which its kind `undeclared` does not declare")),
+        "{failed:?}"
+    );
 }
 
 #[test]

@@ -116,4 +116,18 @@ mod tests {
             assert!(!q.sql.contains("${"), "{} takes parameters", q.file);
         }
     }
+
+    /// The learning curves unpivot every metric of [`grasp_schema::Metric`], by its column name.
+    #[test]
+    fn learning_curves_have_every_metric() {
+        for m in grasp_schema::Metric::ALL {
+            let name = m.name();
+            let lines = LEARNING_CURVES
+                .sql
+                .lines()
+                .filter(|l| l.contains(&format!("'{name}'")) && l.contains(" FROM metrics"))
+                .count();
+            assert_eq!(lines, 1, "{}: metric `{name}`", LEARNING_CURVES.file);
+        }
+    }
 }

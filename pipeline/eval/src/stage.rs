@@ -54,6 +54,13 @@ const BATCH_ROWS: usize = 1 << 16;
 impl StageKind for EvaluateStage {
     type Params = EvaluateParams;
     const KIND: &'static str = "evaluate";
+    const WRITES: &'static [&'static str] = &[MATCHES];
+
+    fn reads(&self, _params: &Self::Params) -> grasp_engine::Reads {
+        grasp_engine::Reads::new()
+            .required(Table::Predictions.name())
+            .required(Table::Grasps.name())
+    }
 
     fn describe(&self) -> &'static str {
         "match each prediction with every ground-truth rectangle of its scene (IoU exact and raster, angle difference): a matches table"
@@ -113,7 +120,7 @@ impl StageKind for EvaluateStage {
             .build();
         let parquet_err = |e: parquet::errors::ParquetError| grasp_io::IoError::Parquet {
             path: path.clone(),
-            source: e,
+            source: e.into(),
         };
         let mut writer =
             ArrowWriter::try_new(BufWriter::new(file), crate::matches_schema(), Some(props))
@@ -126,7 +133,10 @@ impl StageKind for EvaluateStage {
             let matches = compute_matches(chunk, &gt, options);
             unmatched += matches.iter().filter(|m| m.grasp_index.is_none()).count();
             for part in matches.chunks(BATCH_ROWS) {
-                let batch = to_batch(part).map_err(|e| StageError::Other(Box::new(e)))?;
+                let batch = to_batch(part).map_err(|e| grasp_io::IoError::Arrow {
+                    path: path.clone(),
+                    source: e.into(),
+                })?;
                 writer.write(&batch).map_err(parquet_err)?;
             }
             rows += matches.len();

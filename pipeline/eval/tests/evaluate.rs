@@ -72,6 +72,10 @@ struct Labels;
 impl StageKind for Labels {
     type Params = NoParams;
     const KIND: &'static str = "labels";
+    const WRITES: &'static [&'static str] = &[Table::Grasps.name()];
+    fn reads(&self, _: &Self::Params) -> grasp_engine::Reads {
+        grasp_engine::Reads::new()
+    }
     fn describe(&self) -> &'static str {
         "test: fixture grasps"
     }
@@ -87,6 +91,10 @@ struct Model;
 impl StageKind for Model {
     type Params = NoParams;
     const KIND: &'static str = "model";
+    const WRITES: &'static [&'static str] = &[Table::Predictions.name()];
+    fn reads(&self, _: &Self::Params) -> grasp_engine::Reads {
+        grasp_engine::Reads::new()
+    }
     fn describe(&self) -> &'static str {
         "test: fixture predictions"
     }

@@ -2,10 +2,16 @@
 
 use std::path::{Path, PathBuf};
 
+use grasp_schema::error::{chain, foreign};
+
 use crate::Format;
 
 /// An ingest error. Per-item errors end up in [`crate::IngestSummary::skipped_items`]; the
 /// others end [`crate::ingest`].
+///
+/// A library's error (`io`, `image`, `tiff`, `ndarray_npy`) is written into the message, once
+/// ([`foreign`]), and is not also returned from `source()`: a skipped item's reason is this
+/// message alone (`Skipped::from`), so it must hold the cause.
 #[derive(Debug, thiserror::Error)]
 pub enum IngestError {
     /// The dataset root does not exist or is not a directory.
@@ -15,35 +21,31 @@ pub enum IngestError {
     #[error("no {format} items found under `{}`", root.display())]
     NoItems { format: Format, root: PathBuf },
     /// Reading a file or listing a folder failed.
-    #[error("`{}`: {source}", path.display())]
+    #[error("`{}`: {}", path.display(), foreign(error))]
     Io {
         path: PathBuf,
-        #[source]
-        source: std::io::Error,
+        error: std::io::Error,
     },
     /// An image (PNG) did not decode.
-    #[error("`{}`: cannot decode image: {source}", path.display())]
+    #[error("`{}`: cannot decode image: {}", path.display(), foreign(error))]
     Image {
         path: PathBuf,
-        #[source]
-        source: image::ImageError,
+        error: image::ImageError,
     },
     /// A TIFF did not decode.
-    #[error("`{}`: cannot decode TIFF: {source}", path.display())]
+    #[error("`{}`: cannot decode TIFF: {}", path.display(), foreign(error))]
     Tiff {
         path: PathBuf,
-        #[source]
-        source: tiff::TiffError,
+        error: tiff::TiffError,
     },
     /// A MATLAB file did not parse or lacks a needed array.
     #[error("`{}`: MAT file: {message}", path.display())]
     Mat { path: PathBuf, message: String },
     /// A NumPy `.npy` file did not parse.
-    #[error("`{}`: cannot read .npy: {source}", path.display())]
+    #[error("`{}`: cannot read .npy: {}", path.display(), foreign(error))]
     Npy {
         path: PathBuf,
-        #[source]
-        source: ndarray_npy::ReadNpyError,
+        error: ndarray_npy::ReadNpyError,
     },
     /// A text file has a malformed line.
     #[error("`{}`, line {line}: {message}", path.display())]
@@ -55,9 +57,9 @@ pub enum IngestError {
     /// A file decoded but its content is unusable (wrong size, wrong pixel type, …).
     #[error("`{}`: {message}", path.display())]
     Invalid { path: PathBuf, message: String },
-    /// The sink failed.
-    #[error("sink failed: {0}")]
-    Sink(#[source] Box<dyn std::error::Error + Send + Sync>),
+    /// The sink failed: its error with every cause ([`chain`]).
+    #[error("sink failed: {}", chain(.0.as_ref()))]
+    Sink(Box<dyn std::error::Error + Send + Sync>),
 }
 
 impl IngestError {
@@ -85,10 +87,10 @@ impl IngestError {
         }
     }
 
-    pub(crate) fn io(path: &Path, source: std::io::Error) -> Self {
+    pub(crate) fn io(path: &Path, error: std::io::Error) -> Self {
         IngestError::Io {
             path: path.to_path_buf(),
-            source,
+            error,
         }
     }
 
@@ -105,5 +107,47 @@ impl IngestError {
             path: path.to_path_buf(),
             message: message.into(),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::error::Error as _;
+
+    use super::*;
+
+    /// The library's reason is in the message once, and not again as a source.
+    #[test]
+    fn each_cause_once() {
+        let e = IngestError::io(
+            Path::new("/d/a.txt"),
+            std::io::Error::new(std::io::ErrorKind::NotFound, "gone away"),
+        );
+        assert_eq!(e.to_string(), "`/d/a.txt`: gone away");
+        assert!(e.source().is_none());
+
+        let bad =
+            image::load_from_memory_with_format(b"not a png", image::ImageFormat::Png).unwrap_err();
+        let reason = bad.to_string();
+        let e = IngestError::Image {
+            path: "/d/a.png".into(),
+            error: bad,
+        };
+        let text = chain(&e).to_string();
+        assert_eq!(text.matches(&reason).count(), 1, "{text}");
+        assert!(
+            text.starts_with("`/d/a.png`: cannot decode image: "),
+            "{text}"
+        );
+
+        // A grasp error in the sink: its causes are shown (once), though it holds them in
+        // `source()`.
+        let sink =
+            grasp_io::IoError::io("writing", "/w/part.parquet")(std::io::Error::other("disk full"));
+        let e = IngestError::Sink(Box::new(sink));
+        assert_eq!(
+            chain(&e).to_string(),
+            "sink failed: writing /w/part.parquet: disk full"
+        );
     }
 }

@@ -32,7 +32,6 @@
 
 use std::fmt;
 use std::path::{Path, PathBuf};
-use std::str::FromStr;
 use std::time::Instant;
 
 use grasp_schema::{GraspRecord, SceneRecord};
@@ -52,19 +51,35 @@ mod walk;
 pub use error::IngestError;
 pub use raster::read_tiff_f32;
 
-/// A dataset format.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+/// A dataset format: the `format` of an `ingest` stage.
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Hash,
+    PartialOrd,
+    Ord,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
+)]
+#[serde(rename_all = "lowercase")]
+#[schemars(rename = "DatasetFormat")]
 pub enum Format {
     /// Cornell Grasping Dataset.
     Cornell,
     /// Jacquard.
     Jacquard,
-    /// GraspNet-1Billion.
+    /// GraspNet-1Billion (also spelt `graspnet-1billion` or `graspnet1billion`).
+    #[serde(alias = "graspnet-1billion", alias = "graspnet1billion")]
     GraspNet,
 }
 
 impl Format {
-    /// The name used in `scenes.source` and in `scene_id`: `cornell`, `jacquard`, `graspnet`.
+    /// The name used in `scenes.source` and in `scene_id`: `cornell`, `jacquard`, `graspnet`
+    /// (the serde name, so the `format` of an `ingest` stage).
     pub fn name(self) -> &'static str {
         match self {
             Format::Cornell => "cornell",
@@ -83,133 +98,74 @@ impl fmt::Display for Format {
     }
 }
 
-/// An unknown name given to one of the `FromStr` impls of this crate.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("unknown {what} `{given}` (expected one of: {expected})")]
-pub struct ParseNameError {
-    what: &'static str,
-    given: String,
-    expected: &'static str,
-}
-
-fn parse_name<T: Copy>(
-    s: &str,
-    what: &'static str,
-    expected: &'static str,
-    table: &[(&str, T)],
-) -> Result<T, ParseNameError> {
-    let lower = s.trim().to_ascii_lowercase();
-    table
-        .iter()
-        .find(|(name, _)| *name == lower)
-        .map(|(_, v)| *v)
-        .ok_or_else(|| ParseNameError {
-            what,
-            given: s.to_owned(),
-            expected,
-        })
-}
-
-impl FromStr for Format {
-    type Err = ParseNameError;
-    /// `cornell`, `jacquard`, `graspnet` (also `graspnet-1billion`), case-insensitive.
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        parse_name(
-            s,
-            "dataset format",
-            "cornell, jacquard, graspnet",
-            &[
-                ("cornell", Format::Cornell),
-                ("jacquard", Format::Jacquard),
-                ("graspnet", Format::GraspNet),
-                ("graspnet-1billion", Format::GraspNet),
-                ("graspnet1billion", Format::GraspNet),
-            ],
-        )
-    }
-}
-
 /// What to do with the pixels outside the object.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Hash,
+    Default,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
+)]
+#[serde(rename_all = "snake_case")]
 pub enum Background {
     /// Keep the image as it is.
     #[default]
     Include,
     /// Zero rgb and depth outside the object mask (Jacquard `_mask.png`, GraspNet label mask
-    /// or workspace mask, Cornell background difference, see [`cornell`]).
+    /// or workspace mask, Cornell background difference: see the `cornell` module).
     Remove,
 }
 
-impl FromStr for Background {
-    type Err = ParseNameError;
-    /// `include` or `remove`.
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        parse_name(
-            s,
-            "background mode",
-            "include, remove",
-            &[
-                ("include", Background::Include),
-                ("remove", Background::Remove),
-            ],
-        )
-    }
-}
-
 /// Colour space of the stored `rgb` image. The PNG always has three 8-bit channels; with
-/// [`ColorSpace::Yuv`] or [`ColorSpace::Hsv`] they hold the converted channels (see [`color`]).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+/// `yuv` or `hsv` they hold the converted channels (see the `color` module).
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Hash,
+    Default,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
+)]
+#[serde(rename_all = "snake_case")]
 pub enum ColorSpace {
     /// Keep RGB (the original PNG bytes when nothing else changes).
     #[default]
     Rgb,
-    /// BT.601 full-range Y, Cb, Cr ([`color::rgb_to_yuv`]).
+    /// BT.601 full-range Y, Cb, Cr (`color::rgb_to_yuv`).
     Yuv,
-    /// OpenCV 8-bit HSV, H in 0..180 ([`color::rgb_to_hsv`]).
+    /// OpenCV 8-bit HSV, H in 0..180 (`color::rgb_to_hsv`).
     Hsv,
 }
 
-impl FromStr for ColorSpace {
-    type Err = ParseNameError;
-    /// `rgb`, `yuv` or `hsv`.
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        parse_name(
-            s,
-            "colour space",
-            "rgb, yuv, hsv",
-            &[
-                ("rgb", ColorSpace::Rgb),
-                ("yuv", ColorSpace::Yuv),
-                ("hsv", ColorSpace::Hsv),
-            ],
-        )
-    }
-}
-
 /// Which Jacquard depth image to read.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Hash,
+    Default,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
+)]
+#[serde(rename_all = "snake_case")]
 pub enum JacquardDepth {
     /// `_perfect_depth.tiff`, rendered (`depth_kind` = `camera_z`).
     #[default]
     Perfect,
     /// `_stereo_depth.tiff`, simulated stereo; its −1 holes become 0 (`depth_kind` = `stereo`).
     Stereo,
-}
-
-impl FromStr for JacquardDepth {
-    type Err = ParseNameError;
-    /// `perfect` or `stereo`.
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        parse_name(
-            s,
-            "Jacquard depth",
-            "perfect, stereo",
-            &[
-                ("perfect", JacquardDepth::Perfect),
-                ("stereo", JacquardDepth::Stereo),
-            ],
-        )
-    }
 }
 
 /// Options of [`ingest`].
@@ -505,23 +461,71 @@ pub(crate) fn rel_string(path: &Path, base: &Path) -> String {
 mod tests {
     use super::*;
 
+    /// Round-trips `v` through YAML and JSON: written as `name`, read back as `v`.
+    fn round_trip<T>(v: T, name: &str)
+    where
+        T: serde::Serialize + serde::de::DeserializeOwned + PartialEq + fmt::Debug + Copy,
+    {
+        let yaml = serde_yaml_ng::to_string(&v).unwrap();
+        assert_eq!(yaml.trim_end(), name, "{v:?}");
+        assert_eq!(serde_yaml_ng::from_str::<T>(&yaml).unwrap(), v);
+        assert_eq!(serde_json::to_value(v).unwrap(), serde_json::json!(name));
+    }
+
+    /// Every variant of every choice, under the name pipelines spell it with (the exhaustive
+    /// matches fail to compile when a variant is added without its name here).
     #[test]
-    fn names_parse_case_insensitively() {
-        assert_eq!("Cornell".parse::<Format>().unwrap(), Format::Cornell);
-        assert_eq!("jacquard".parse::<Format>().unwrap(), Format::Jacquard);
-        assert_eq!(" GRASPNET ".parse::<Format>().unwrap(), Format::GraspNet);
-        let err = "ycb".parse::<Format>().unwrap_err();
-        assert!(err.to_string().contains("`ycb`"), "{err}");
-        assert_eq!("remove".parse::<Background>().unwrap(), Background::Remove);
-        assert_eq!("HSV".parse::<ColorSpace>().unwrap(), ColorSpace::Hsv);
-        assert_eq!(
-            "stereo".parse::<JacquardDepth>().unwrap(),
-            JacquardDepth::Stereo
-        );
+    fn every_choice_round_trips_through_yaml() {
         for f in Format::ALL {
-            assert_eq!(f.name().parse::<Format>().unwrap(), f);
-            assert_eq!(f.to_string(), f.name());
+            let name = match f {
+                Format::Cornell => "cornell",
+                Format::Jacquard => "jacquard",
+                Format::GraspNet => "graspnet",
+            };
+            assert_eq!(f.name(), name);
+            assert_eq!(f.to_string(), name);
+            round_trip(f, name);
         }
+        for b in [Background::Include, Background::Remove] {
+            let name = match b {
+                Background::Include => "include",
+                Background::Remove => "remove",
+            };
+            round_trip(b, name);
+        }
+        for c in [ColorSpace::Rgb, ColorSpace::Yuv, ColorSpace::Hsv] {
+            let name = match c {
+                ColorSpace::Rgb => "rgb",
+                ColorSpace::Yuv => "yuv",
+                ColorSpace::Hsv => "hsv",
+            };
+            round_trip(c, name);
+        }
+        for d in [JacquardDepth::Perfect, JacquardDepth::Stereo] {
+            let name = match d {
+                JacquardDepth::Perfect => "perfect",
+                JacquardDepth::Stereo => "stereo",
+            };
+            round_trip(d, name);
+        }
+    }
+
+    #[test]
+    fn older_spellings_parse_and_unknown_names_are_named() {
+        for alias in ["graspnet-1billion", "graspnet1billion"] {
+            assert_eq!(
+                serde_yaml_ng::from_str::<Format>(alias).unwrap(),
+                Format::GraspNet
+            );
+        }
+        let err = serde_yaml_ng::from_str::<Format>("ycb").unwrap_err();
+        assert!(err.to_string().contains("unknown variant `ycb`"), "{err}");
+        let err = serde_yaml_ng::from_str::<ColorSpace>("lab").unwrap_err();
+        assert!(
+            err.to_string()
+                .contains("unknown variant `lab`, expected one of `rgb`, `yuv`, `hsv`"),
+            "{err}"
+        );
     }
 
     #[test]

@@ -40,7 +40,7 @@ pub(crate) fn read_png(path: &Path) -> Result<Png, IngestError> {
         image::load_from_memory_with_format(&bytes, ImageFormat::Png).map_err(|source| {
             IngestError::Image {
                 path: path.to_path_buf(),
-                source,
+                error: source,
             }
         })?;
     Ok(Png { bytes, image })
@@ -67,7 +67,7 @@ fn encode(
         .write_image(data, w, h, kind)
         .map_err(|source| IngestError::Image {
             path: path.to_path_buf(),
-            source,
+            error: source,
         })?;
     Ok(out)
 }
@@ -179,7 +179,7 @@ pub fn read_tiff_f32(path: &Path) -> Result<(u32, u32, Vec<f32>), IngestError> {
     let bytes = read(path)?;
     let err = |source| IngestError::Tiff {
         path: path.to_path_buf(),
-        source,
+        error: source,
     };
     let mut decoder = Decoder::new(Cursor::new(bytes)).map_err(err)?;
     let (w, h) = decoder.dimensions().map_err(err)?;

@@ -18,25 +18,39 @@
 
 use std::collections::BTreeMap;
 use std::fmt;
-use std::str::FromStr;
 
 use grasp_schema::SplitRecord;
 use rand_chacha::ChaCha8Rng;
 use rand_chacha::rand_core::{RngCore, SeedableRng};
 
-use crate::ParseNameError;
-
-/// The unit of a split.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+/// The unit of a split: the `scheme` of a `split` stage.
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Hash,
+    Default,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
+)]
+#[serde(rename_all = "snake_case")]
+#[schemars(rename = "SplitScheme")]
 pub enum Scheme {
-    /// Each scene on its own.
+    /// Each scene on its own (also spelt `image-wise` or `image`).
+    #[serde(alias = "image-wise", alias = "image")]
     ImageWise,
-    /// All scenes of an object together.
+    /// All scenes of an object together: no object in two subsets (also spelt `object-wise`
+    /// or `object`).
+    #[default]
+    #[serde(alias = "object-wise", alias = "object")]
     ObjectWise,
 }
 
 impl Scheme {
-    /// `image_wise` or `object_wise`.
+    /// `image_wise` or `object_wise` (the serde name).
     pub fn name(self) -> &'static str {
         match self {
             Scheme::ImageWise => "image_wise",
@@ -48,26 +62,6 @@ impl Scheme {
 impl fmt::Display for Scheme {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(self.name())
-    }
-}
-
-impl FromStr for Scheme {
-    type Err = ParseNameError;
-    /// `image_wise` / `image-wise` / `image`, `object_wise` / `object-wise` / `object`.
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        crate::parse_name(
-            s,
-            "split scheme",
-            "image_wise, object_wise",
-            &[
-                ("image_wise", Scheme::ImageWise),
-                ("image-wise", Scheme::ImageWise),
-                ("image", Scheme::ImageWise),
-                ("object_wise", Scheme::ObjectWise),
-                ("object-wise", Scheme::ObjectWise),
-                ("object", Scheme::ObjectWise),
-            ],
-        )
     }
 }
 
@@ -284,10 +278,28 @@ mod tests {
         );
     }
 
+    /// Every scheme round-trips through YAML under its name; the older spellings still parse.
     #[test]
-    fn scheme_names() {
-        assert_eq!("object-wise".parse::<Scheme>().unwrap(), Scheme::ObjectWise);
-        assert_eq!("image_wise".parse::<Scheme>().unwrap(), Scheme::ImageWise);
-        assert!("pixel".parse::<Scheme>().is_err());
+    fn scheme_names_round_trip_through_yaml() {
+        for scheme in [Scheme::ImageWise, Scheme::ObjectWise] {
+            let yaml = serde_yaml_ng::to_string(&scheme).unwrap();
+            assert_eq!(yaml.trim_end(), scheme.name());
+            assert_eq!(scheme.to_string(), scheme.name());
+            assert_eq!(serde_yaml_ng::from_str::<Scheme>(&yaml).unwrap(), scheme);
+            assert_eq!(
+                serde_json::to_value(scheme).unwrap(),
+                serde_json::json!(scheme.name())
+            );
+        }
+        for (alias, scheme) in [
+            ("image-wise", Scheme::ImageWise),
+            ("image", Scheme::ImageWise),
+            ("object-wise", Scheme::ObjectWise),
+            ("object", Scheme::ObjectWise),
+        ] {
+            assert_eq!(serde_yaml_ng::from_str::<Scheme>(alias).unwrap(), scheme);
+        }
+        let err = serde_yaml_ng::from_str::<Scheme>("pixel").unwrap_err();
+        assert!(err.to_string().contains("unknown variant `pixel`"), "{err}");
     }
 }

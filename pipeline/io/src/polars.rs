@@ -29,6 +29,7 @@ use arrow::error::ArrowError;
 use arrow::ffi::{FFI_ArrowArray, FFI_ArrowSchema};
 use arrow::record_batch::RecordBatch;
 use grasp_schema::Table;
+use grasp_schema::error::Foreign;
 use polars::error::PolarsError;
 use polars::frame::DataFrame;
 use polars::prelude::{Column, IntoColumn as _, Series};
@@ -57,22 +58,22 @@ pub enum PolarsInteropError {
         expected: String,
         found: String,
     },
-    #[error("column {column}: exporting to the Arrow C Data Interface: {source}")]
+    #[error("column {column}: exporting to the Arrow C Data Interface")]
     Export {
         column: String,
         #[source]
-        source: ArrowError,
+        source: Foreign<ArrowError>,
     },
-    #[error("column {column}: importing into polars: {source}")]
+    #[error("column {column}: importing into polars")]
     Import {
         column: String,
         #[source]
-        source: PolarsError,
+        source: Foreign<PolarsError>,
     },
-    #[error("building the polars DataFrame: {source}")]
+    #[error("building the polars DataFrame")]
     Frame {
         #[source]
-        source: PolarsError,
+        source: Foreign<PolarsError>,
     },
 }
 
@@ -116,7 +117,7 @@ pub fn to_polars(batches: &[RecordBatch]) -> Result<DataFrame, PolarsInteropErro
     for (i, field) in schema.fields().iter().enumerate() {
         let import_err = |source| PolarsInteropError::Import {
             column: field.name().clone(),
-            source,
+            source: Foreign(source),
         };
         let mut pl_field = None;
         let mut chunks = Vec::with_capacity(batches.len());
@@ -129,7 +130,9 @@ pub fn to_polars(batches: &[RecordBatch]) -> Result<DataFrame, PolarsInteropErro
         let series = Series::try_from((&pl_field, chunks)).map_err(import_err)?;
         columns.push(series.into_column());
     }
-    DataFrame::new(height, columns).map_err(|source| PolarsInteropError::Frame { source })
+    DataFrame::new(height, columns).map_err(|source| PolarsInteropError::Frame {
+        source: Foreign(source),
+    })
 }
 
 fn describe(batch: &RecordBatch) -> String {
@@ -160,7 +163,7 @@ fn export_import(
     let c_schema =
         FFI_ArrowSchema::try_from(field).map_err(|source| PolarsInteropError::Export {
             column: column(),
-            source,
+            source: Foreign(source),
         })?;
     let c_array = FFI_ArrowArray::new(&array.to_data());
 
@@ -176,7 +179,7 @@ fn export_import(
     }
     .map_err(|source| PolarsInteropError::Import {
         column: column(),
-        source,
+        source: Foreign(source),
     })?;
 
     // SAFETY: same layout argument for `struct ArrowArray` (asserted above; `transmute` also
@@ -194,7 +197,7 @@ fn export_import(
     }
     .map_err(|source| PolarsInteropError::Import {
         column: column(),
-        source,
+        source: Foreign(source),
     })?;
     Ok((pl_field, chunk))
 }

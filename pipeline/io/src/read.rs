@@ -8,6 +8,7 @@ use grasp_schema::{Record, Table};
 use parquet::arrow::arrow_reader::{ParquetRecordBatchReader, ParquetRecordBatchReaderBuilder};
 
 use crate::IoError;
+use grasp_schema::error::Foreign;
 
 /// The committed part files of a table folder, sorted by name. Hidden files (temporary parts
 /// of a writer that is running or crashed) are ignored.
@@ -40,7 +41,7 @@ fn open_part(
     let builder =
         ParquetRecordBatchReaderBuilder::try_new(file).map_err(|source| IoError::Parquet {
             path: path.to_owned(),
-            source,
+            source: Foreign(source),
         })?;
     grasp_schema::validate_schema(table, builder.schema()).map_err(|source| IoError::Schema {
         path: path.to_owned(),
@@ -75,7 +76,7 @@ fn open_part(
         .build()
         .map_err(|source| IoError::Parquet {
             path: path.to_owned(),
-            source,
+            source: Foreign(source),
         })
 }
 
@@ -141,7 +142,7 @@ impl Iterator for TableReader {
                     Some(Err(source)) => {
                         return Some(Err(IoError::Arrow {
                             path: path.clone(),
-                            source,
+                            source: Foreign(source),
                         }));
                     }
                     None => self.current = None,
@@ -184,7 +185,7 @@ pub fn row_count(dir: &Path) -> Result<u64, IoError> {
         let builder =
             ParquetRecordBatchReaderBuilder::try_new(file).map_err(|source| IoError::Parquet {
                 path: path.clone(),
-                source,
+                source: Foreign(source),
             })?;
         rows += builder.metadata().file_metadata().num_rows() as u64;
     }

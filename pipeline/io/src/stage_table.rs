@@ -13,6 +13,7 @@ use serde::Serialize;
 use serde::de::DeserializeOwned;
 
 use crate::IoError;
+use grasp_schema::error::Foreign;
 
 /// Rows → a batch with exactly `schema` (its metadata included).
 pub fn rows_to_batch<R: Serialize>(
@@ -28,11 +29,11 @@ pub fn rows_to_batch<R: Serialize>(
 pub fn write_rows<R: Serialize>(path: &Path, schema: SchemaRef, rows: &[R]) -> Result<(), IoError> {
     let arrow_err = |source| IoError::Arrow {
         path: path.to_owned(),
-        source,
+        source: Foreign(source),
     };
     let parquet_err = |source| IoError::Parquet {
         path: path.to_owned(),
-        source,
+        source: Foreign(source),
     };
     let batch = rows_to_batch(schema, rows).map_err(arrow_err)?;
     let file = File::create(path).map_err(IoError::io("creating", path))?;
@@ -55,7 +56,7 @@ pub fn read_rows<R: DeserializeOwned>(dir: &Path) -> Result<Vec<R>, IoError> {
     for p in files {
         let parquet_err = |source| IoError::Parquet {
             path: p.clone(),
-            source,
+            source: Foreign(source),
         };
         let file = File::open(&p).map_err(IoError::io("opening", &p))?;
         let reader = ParquetRecordBatchReaderBuilder::try_new(file)
@@ -64,12 +65,12 @@ pub fn read_rows<R: DeserializeOwned>(dir: &Path) -> Result<Vec<R>, IoError> {
         for batch in reader {
             let batch = batch.map_err(|source| IoError::Arrow {
                 path: p.clone(),
-                source,
+                source: Foreign(source),
             })?;
             let rows: Vec<R> =
                 serde_arrow::from_record_batch(&batch).map_err(|e| IoError::Arrow {
                     path: p.clone(),
-                    source: arrow::error::ArrowError::ExternalError(Box::new(e)),
+                    source: Foreign(arrow::error::ArrowError::ExternalError(Box::new(e))),
                 })?;
             out.extend(rows);
         }

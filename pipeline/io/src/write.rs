@@ -13,6 +13,7 @@ use parquet::file::properties::WriterProperties;
 
 use crate::IoError;
 use crate::atomic::{sync_dir, temp_path_for};
+use grasp_schema::error::Foreign;
 
 /// How a table is laid out in part files.
 #[derive(Debug, Clone)]
@@ -83,7 +84,7 @@ impl TableWriter {
         fs::create_dir_all(&dir).map_err(IoError::io("creating folder", &dir))?;
         let level = ZstdLevel::try_new(options.zstd_level).map_err(|source| IoError::Parquet {
             path: dir.clone(),
-            source,
+            source: Foreign(source),
         })?;
         let props = WriterProperties::builder()
             .set_compression(Compression::ZSTD(level))
@@ -134,7 +135,7 @@ impl TableWriter {
             .write(&batch)
             .map_err(|source| IoError::Parquet {
                 path: part.path.clone(),
-                source,
+                source: Foreign(source),
             })?;
         self.summary.rows += batch.num_rows() as u64;
         if part.writer.bytes_written() + part.writer.in_progress_size() >= self.options.part_bytes {
@@ -178,7 +179,7 @@ impl TableWriter {
         )
         .map_err(|source| IoError::Parquet {
             path: path.clone(),
-            source,
+            source: Foreign(source),
         })?;
         self.open = Some(OpenPart { writer, tmp, path });
         Ok(())
@@ -191,7 +192,7 @@ impl TableWriter {
         let OpenPart { writer, tmp, path } = part;
         let buf = writer.into_inner().map_err(|source| IoError::Parquet {
             path: path.clone(),
-            source,
+            source: Foreign(source),
         })?;
         let file = buf
             .into_inner()

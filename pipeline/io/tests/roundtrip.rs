@@ -147,9 +147,10 @@ fn wrong_table_names_the_file_and_column() {
         .next()
         .unwrap()
         .unwrap_err();
-    let msg = err.to_string();
-    assert!(msg.contains(&part.display().to_string()), "{msg}");
-    assert!(msg.contains("column `source` is missing"), "{msg}");
+    // The file in the message, the column in its cause: each once.
+    let msg = grasp_schema::error::chain(&err).to_string();
+    assert_eq!(msg.matches(&part.display().to_string()).count(), 1, "{msg}");
+    assert_eq!(msg.matches("column `source` is missing").count(), 1, "{msg}");
 }
 
 #[test]

@@ -7,6 +7,7 @@ use datafusion::prelude::SessionContext;
 use grasp_engine::{StageContext, StageError, StageKind};
 use grasp_eval::queries::{self, Query, STANDARD_CELL, T_ANG, T_IOU};
 use grasp_geom::GraspRect;
+use grasp_schema::Metric;
 use serde::{Deserialize, Serialize};
 
 use crate::frame::{Frame, Group};
@@ -79,9 +80,20 @@ impl Default for ReportParams {
 #[derive(Debug, Default)]
 pub struct ReportStage;
 
+/// The artifact a report stage writes: `report/index.html` and its figures.
+pub const REPORT: &str = "report";
+
 impl StageKind for ReportStage {
     type Params = ReportParams;
     const KIND: &'static str = "report";
+    const WRITES: &'static [&'static str] = &[REPORT];
+
+    /// Whatever its inputs have: every section draws what exists and says what is missing.
+    fn reads(&self, _params: &Self::Params) -> grasp_engine::Reads {
+        grasp_eval::sql::known_tables()
+            .into_iter()
+            .fold(grasp_engine::Reads::new(), grasp_engine::Reads::optional)
+    }
 
     fn describe(&self) -> &'static str {
         "an HTML report (report/index.html, PNG and SVG plots) of its inputs' tables: data, training, evaluation"
@@ -110,7 +122,7 @@ impl StageKind for ReportStage {
         let figures = rt.block_on(async {
             let (sql, tables) = grasp_eval::sql::session_for_inputs(&ctx.inputs)
                 .await
-                .map_err(|e| StageError::Other(Box::new(e)))?;
+                .map_err(|e| err(grasp_schema::error::Foreign(e)))?;
             ctx.info(format!(
                 "tables: {}",
                 tables.iter().cloned().collect::<Vec<_>>().join(", ")
@@ -177,29 +189,19 @@ fn quote(s: &str) -> String {
 }
 
 /// The y-axis label, with its unit, of each learning-curve metric.
-fn metric_label(metric: &str) -> (&'static str, &'static str) {
+fn metric_label(metric: Metric) -> (&'static str, &'static str) {
     match metric {
-        "loss" => ("Loss", "loss (training objective)"),
-        "mse" => ("MSE", "MSE (normalised targets, squared)"),
-        "rmse" => ("RMSE", "RMSE (normalised targets)"),
-        "mean_iou" => ("Mean best IoU", "mean IoU (0–1)"),
-        "mean_angle_err_deg" => ("Mean angle error", "mean angle error (°)"),
-        "accuracy" => (
+        Metric::Loss => ("Loss", "loss (training objective)"),
+        Metric::Mse => ("MSE", "MSE (normalised targets, squared)"),
+        Metric::Rmse => ("RMSE", "RMSE (normalised targets)"),
+        Metric::MeanIou => ("Mean best IoU", "mean IoU (0–1)"),
+        Metric::MeanAngleErrDeg => ("Mean angle error", "mean angle error (°)"),
+        Metric::Accuracy => (
             "Accuracy (labelled images)",
             "accuracy (share, IoU>0.25 & Δθ<30°)",
         ),
-        _ => ("Other", "value"),
     }
 }
-
-const METRICS: [&str; 6] = [
-    "loss",
-    "mse",
-    "rmse",
-    "mean_iou",
-    "mean_angle_err_deg",
-    "accuracy",
-];
 
 fn subset_colour(subset: &str) -> usize {
     match subset {
@@ -626,12 +628,12 @@ impl Report {
             phases.sort();
             phases.dedup();
             let mut panels = Vec::new();
-            for m in METRICS {
+            for m in Metric::ALL {
                 let mut series = Vec::new();
                 for (pi, (_, ph)) in phases.iter().enumerate() {
                     for (subset, vals) in &values {
                         let points: Vec<(f64, f64)> = (0..f.len())
-                            .filter(|&i| &run[i] == r && metric[i] == m && &phase[i] == ph)
+                            .filter(|&i| &run[i] == r && metric[i] == m.name() && &phase[i] == ph)
                             .filter_map(|i| {
                                 vals[i].map(|v| (epoch[i].unwrap_or_default() as f64, v))
                             })
@@ -663,7 +665,7 @@ impl Report {
                             .skip(1)
                             .map(|(e, p)| (*e as f64, p.clone()))
                             .collect(),
-                        rising: matches!(m, "mean_iou" | "accuracy"),
+                        rising: m.higher_is_better(),
                     });
                 }
             }
@@ -952,7 +954,7 @@ impl Report {
                 if let Some((trials, lifted, b_lo, b_hi)) = &base_cols {
                     let (bn, bk) = (trials[i].unwrap_or_default(), lifted[i].unwrap_or_default());
                     // The label stage's trials of the reference's random sampler.
-                    p.categories.push("random trials, same scenes".into());
+                    p.categories.push("random trials".into());
                     p.values.push(if bn > 0 {
                         100.0 * bk as f64 / bn as f64
                     } else {

@@ -213,6 +213,10 @@ const SIZE: u32 = 64;
 impl StageKind for Synth {
     type Params = SynthParams;
     const KIND: &'static str = "synth";
+    const WRITES: &'static [&'static str] = &[Table::Scenes.name(), Table::Grasps.name()];
+    fn reads(&self, _: &Self::Params) -> grasp_engine::Reads {
+        grasp_engine::Reads::new()
+    }
     fn describe(&self) -> &'static str {
         "test: synthetic bar scenes"
     }

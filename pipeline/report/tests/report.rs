@@ -40,6 +40,10 @@ struct FakeTrain;
 impl StageKind for FakeTrain {
     type Params = FakeTrainParams;
     const KIND: &'static str = "fake_train";
+    const WRITES: &'static [&'static str] = &[Table::Predictions.name(), Table::Metrics.name()];
+    fn reads(&self, _: &Self::Params) -> grasp_engine::Reads {
+        grasp_engine::Reads::new()
+    }
     fn describe(&self) -> &'static str {
         "test: predictions and metrics from noisy ground truth"
     }
@@ -154,6 +158,10 @@ struct FakeExecute;
 impl StageKind for FakeExecute {
     type Params = FakeTrainParams;
     const KIND: &'static str = "fake_execute";
+    const WRITES: &'static [&'static str] = &["executions"];
+    fn reads(&self, _: &Self::Params) -> grasp_engine::Reads {
+        grasp_engine::Reads::new()
+    }
     fn describe(&self) -> &'static str {
         "test: executions from predictions"
     }
@@ -220,6 +228,10 @@ struct FakeLabel;
 impl StageKind for FakeLabel {
     type Params = FakeTrainParams;
     const KIND: &'static str = "fake_label";
+    const WRITES: &'static [&'static str] = &[Table::Scenes.name(), Table::Grasps.name()];
+    fn reads(&self, _: &Self::Params) -> grasp_engine::Reads {
+        grasp_engine::Reads::new()
+    }
     fn describe(&self) -> &'static str {
         "test: scenes again and trial grasps"
     }
@@ -273,6 +285,10 @@ struct FakeSearch;
 impl StageKind for FakeSearch {
     type Params = FakeTrainParams;
     const KIND: &'static str = "fake_search";
+    const WRITES: &'static [&'static str] = &["trials"];
+    fn reads(&self, _: &Self::Params) -> grasp_engine::Reads {
+        grasp_engine::Reads::new()
+    }
     fn describe(&self) -> &'static str {
         "test: a trials table"
     }

@@ -14,7 +14,9 @@
 //! (key [`META_SCHEMA_VERSION`]) and from there into each Parquet file's key-value metadata.
 
 mod depth;
+pub mod error;
 mod json;
+mod metric;
 mod records;
 mod tables;
 
@@ -22,11 +24,13 @@ use std::sync::Arc;
 
 use arrow::datatypes::Schema;
 use arrow::record_batch::RecordBatch;
+use error::Foreign;
 
 pub use depth::{decode_depth_m, encode_depth_m};
 pub use json::{
     StageTable, readme_markdown, readme_markdown_with, schema_json, table_json, type_text,
 };
+pub use metric::Metric;
 pub use records::{
     GraspRecord, Image, MetricRecord, PredictionRecord, Record, RunRecord, SceneRecord, SimEnv,
     SplitRecord, TrialDetails, content_id, from_batch, to_batch,
@@ -73,14 +77,20 @@ pub enum SchemaError {
         width_px: u32,
         height_px: u32,
     },
-    #[error("converting table `{table}`: {source}")]
+    #[error("converting table `{table}`")]
     Convert {
         table: &'static str,
         #[source]
-        source: serde_arrow::Error,
+        source: Foreign<serde_arrow::Error>,
     },
     #[error(transparent)]
-    Arrow(#[from] arrow::error::ArrowError),
+    Arrow(Foreign<arrow::error::ArrowError>),
+}
+
+impl From<arrow::error::ArrowError> for SchemaError {
+    fn from(e: arrow::error::ArrowError) -> Self {
+        SchemaError::Arrow(Foreign(e))
+    }
 }
 
 /// Checks that `found` carries every column of `table`'s schema with the same type and a
@@ -153,4 +163,21 @@ pub fn with_table_schema(table: Table, batch: &RecordBatch) -> Result<RecordBatc
         .map(|f| batch.column_by_name(f.name()).expect("validated").clone())
         .collect::<Vec<_>>();
     Ok(RecordBatch::try_new(schema, columns)?)
+}
+
+#[cfg(test)]
+mod tests {
+    use std::error::Error as _;
+
+    use super::*;
+
+    /// Arrow prints an external error's message and returns it as the source too: once here.
+    #[test]
+    fn an_arrow_error_shows_its_cause_once() {
+        let e = SchemaError::from(arrow::error::ArrowError::ExternalError(Box::new(
+            std::io::Error::other("disk full"),
+        )));
+        assert_eq!(error::chain(&e).to_string(), "External error: disk full");
+        assert!(e.source().is_none());
+    }
 }

@@ -19,7 +19,7 @@ pub fn to_batch<R: Record>(rows: &[R]) -> Result<RecordBatch, SchemaError> {
     let batch = serde_arrow::to_record_batch(schema.fields(), &rows).map_err(|source| {
         SchemaError::Convert {
             table: R::TABLE.name(),
-            source,
+            source: source.into(),
         }
     })?;
     Ok(RecordBatch::try_new(schema, batch.columns().to_vec())?)
@@ -37,7 +37,7 @@ pub fn from_batch<R: Record>(batch: &RecordBatch) -> Result<Vec<R>, SchemaError>
         .collect::<Vec<_>>();
     serde_arrow::from_arrow(schema.fields(), &columns).map_err(|source| SchemaError::Convert {
         table: R::TABLE.name(),
-        source,
+        source: source.into(),
     })
 }
 

@@ -36,7 +36,7 @@ impl Table {
     ];
 
     /// The table's name: its folder name in a workspace and its SQL name.
-    pub fn name(self) -> &'static str {
+    pub const fn name(self) -> &'static str {
         match self {
             Table::Scenes => "scenes",
             Table::Grasps => "grasps",
@@ -424,37 +424,14 @@ fn predictions_fields() -> Vec<Field> {
 }
 
 fn metrics_fields() -> Vec<Field> {
-    vec![
+    let keys = [
         f("run_id", DataType::Utf8, false, "Training run."),
         f("phase", DataType::Utf8, false, "Training phase."),
         f("epoch", DataType::UInt32, false, "Epoch, from 0."),
         f("subset", DataType::Utf8, false, "train, val or test."),
-        f("loss", DataType::Float64, true, "Mean training objective."),
-        f(
-            "mse",
-            DataType::Float64,
-            true,
-            "Mean squared error on normalised targets.",
-        ),
-        f("rmse", DataType::Float64, true, "Root of mse."),
-        f(
-            "mean_iou",
-            DataType::Float64,
-            true,
-            "Mean best IoU of the top-1 prediction against all ground truths.",
-        ),
-        f(
-            "mean_angle_err_deg",
-            DataType::Float64,
-            true,
-            "Mean angle error of the top-1 prediction, degrees.",
-        ),
-        f(
-            "accuracy",
-            DataType::Float64,
-            true,
-            "Share of images correct at IoU > 0.25 and angle < 30°, over the images whose scene has at least one positive ground-truth rectangle (the accuracy rule of schemas/README.md).",
-        ),
+    ];
+    let scores = crate::Metric::ALL.map(|m| f(m.name(), DataType::Float64, true, m.doc()));
+    let rest = [
         f(
             "lr",
             DataType::Float64,
@@ -473,7 +450,8 @@ fn metrics_fields() -> Vec<Field> {
             true,
             "Throughput, images per second.",
         ),
-    ]
+    ];
+    keys.into_iter().chain(scores).chain(rest).collect()
 }
 
 fn runs_fields() -> Vec<Field> {

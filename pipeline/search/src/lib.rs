@@ -107,7 +107,7 @@ pub enum SearchError {
     Space { param: String, message: String },
     #[error("trials {path}: {message}")]
     Trials { path: PathBuf, message: String },
-    #[error("{op} {path}: {source}")]
+    #[error("{op} {path}")]
     Io {
         op: &'static str,
         path: PathBuf,
@@ -129,5 +129,32 @@ impl SearchError {
             path: path.to_owned(),
             source,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The io error is the source, not part of the message: the chain holds it once.
+    #[test]
+    fn an_io_error_shows_its_cause_once() {
+        let e = SearchError::io(
+            "reading",
+            std::path::Path::new("/s/trial.json"),
+            std::io::Error::other("disk full"),
+        );
+        assert_eq!(e.to_string(), "reading /s/trial.json");
+        assert_eq!(
+            grasp_schema::error::chain(&e).to_string(),
+            "reading /s/trial.json: disk full"
+        );
+        let e = SearchError::from(grasp_io::IoError::io("listing", "/s")(
+            std::io::Error::other("gone"),
+        ));
+        assert_eq!(
+            grasp_schema::error::chain(&e).to_string(),
+            "listing /s: gone"
+        );
     }
 }

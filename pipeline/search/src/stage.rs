@@ -41,6 +41,7 @@ use std::path::{Path, PathBuf};
 use grasp_engine::{StageContext, StageError, StageKind};
 use grasp_io::Workspace;
 use grasp_schema::MetricRecord;
+use grasp_schema::error::chain;
 use grasp_train::{EpochControl, EpochObserver, Train, TrainInputs, TrainParams, TrainRun};
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
@@ -52,30 +53,8 @@ use crate::study::{self, Journal, Objective, Reporter, StudyConfig, Trial, Verdi
 use crate::trials::{self, TrialRecord};
 use crate::{Direction, Reduce, SearchError};
 
-/// A column of the `metrics` table.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
-#[serde(rename_all = "snake_case")]
-pub enum Metric {
-    Loss,
-    Mse,
-    Rmse,
-    MeanIou,
-    MeanAngleErrDeg,
-    Accuracy,
-}
-
-impl Metric {
-    fn of(self, m: &MetricRecord) -> Option<f64> {
-        match self {
-            Metric::Loss => m.loss,
-            Metric::Mse => m.mse,
-            Metric::Rmse => m.rmse,
-            Metric::MeanIou => m.mean_iou,
-            Metric::MeanAngleErrDeg => m.mean_angle_err_deg,
-            Metric::Accuracy => m.accuracy,
-        }
-    }
-}
+/// A column of the `metrics` table: defined once in [`grasp_schema::Metric`].
+pub use grasp_schema::Metric;
 
 /// What a trial is scored by.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
@@ -172,6 +151,16 @@ pub struct Search;
 impl StageKind for Search {
     type Params = SearchParams;
     const KIND: &'static str = "search";
+    const WRITES: &'static [&'static str] = &[
+        crate::trials::TRIALS_TABLE,
+        grasp_schema::Table::Metrics.name(),
+        grasp_schema::Table::Predictions.name(),
+        grasp_train::stage::CHECKPOINT,
+    ];
+
+    fn reads(&self, params: &SearchParams) -> grasp_engine::Reads {
+        grasp_train::stage::train_reads(&params.train)
+    }
     /// 2: the grasp map's output layer starts near zero and its geometry is taught around
     /// each success ([`grasp_train::grasp_map`]).
     const VERSION: u32 = 2;
@@ -223,7 +212,7 @@ impl StageKind for Search {
                 let one = ParamValues::from([(name.clone(), v.clone())]);
                 let p = apply(&params.train, &one).map_err(|e| match e {
                     SearchError::Config(m) => format!("space.{name}: {m}"),
-                    e => e.to_string(),
+                    e => chain(&e).to_string(),
                 })?;
                 Train
                     .validate(&p, inputs)
@@ -367,7 +356,7 @@ impl Objective for TrainObjective<'_> {
 
     fn run(&self, trial: &Trial<'_>, reporter: &mut Reporter<'_>) -> Result<(), String> {
         let mut train = apply(&self.params.train, trial.params)
-            .map_err(|e| format!("trial {}: {e}", trial.id))?;
+            .map_err(|e| format!("trial {}: {}", trial.id, chain(&e)))?;
         train.seed = self.seed(trial);
         // Combinations the per-parameter plan-time check could not see (e.g. nesterov with
         // adam) fail the trial, not the study.
@@ -397,7 +386,7 @@ impl Objective for TrainObjective<'_> {
             observer: Some(&mut watch),
         };
         grasp_train::run_train(&train, self.ctx, self.inputs.clone(), run)
-            .map_err(|e| format!("{e}"))?;
+            .map_err(|e| chain(&e).to_string())?;
         match watch.error {
             Some(e) => Err(e),
             None => Ok(()),

@@ -23,6 +23,14 @@ struct SynthParams {
 impl StageKind for Synth {
     type Params = SynthParams;
     const KIND: &'static str = "synth";
+    const WRITES: &'static [&'static str] = &[
+        Table::Scenes.name(),
+        Table::Grasps.name(),
+        Table::Splits.name(),
+    ];
+    fn reads(&self, _: &Self::Params) -> grasp_engine::Reads {
+        grasp_engine::Reads::new()
+    }
     fn describe(&self) -> &'static str {
         "test: synthetic bar scenes"
     }

@@ -26,11 +26,12 @@ pub enum MeshError {
     NoVolume { path: PathBuf },
     #[error("cannot read texture {path}: {message}")]
     Texture { path: PathBuf, message: String },
-    #[error("cannot write {path}: {source}")]
+    /// The io error is written into the message (and not returned from `source()`): a
+    /// skipped mesh is reported by its message alone.
+    #[error("cannot write {path}: {}", grasp_schema::error::foreign(error))]
     Write {
         path: PathBuf,
-        #[source]
-        source: std::io::Error,
+        error: std::io::Error,
     },
 }
 
@@ -81,11 +82,19 @@ fn load_obj(path: &Path) -> Result<LoadedMesh, MeshError> {
         ignore_points: true,
         ignore_lines: true,
     };
+    let unreadable = |e: tobj::LoadError| MeshError::Unreadable {
+        path: path.to_owned(),
+        message: e.to_string(),
+    };
+    // tobj::load_obj, with our own MTL loader (see `load_mtl`).
+    let file =
+        std::fs::File::open(path).map_err(|_| unreadable(tobj::LoadError::OpenFileFailed))?;
+    let dir = path.parent().unwrap_or(Path::new(""));
     let (models, materials) =
-        tobj::load_obj(path, &options).map_err(|e| MeshError::Unreadable {
-            path: path.to_owned(),
-            message: e.to_string(),
-        })?;
+        tobj::load_obj_buf(&mut std::io::BufReader::new(file), &options, |mtl| {
+            load_mtl(&dir.join(mtl))
+        })
+        .map_err(unreadable)?;
     let materials = materials.unwrap_or_default();
     let mut mesh = Mesh::default();
     let mut material_id = None;
@@ -142,6 +151,22 @@ fn load_obj(path: &Path) -> Result<LoadedMesh, MeshError> {
         texture_path,
         diffuse,
     })
+}
+
+/// Reads an MTL file for tobj. tobj 4.0.5 panics on a colour line (`Ka`, `Kd`, `Ks`, `Ke`)
+/// with fewer than three values (`parse_float3` unwraps), so such a file is refused here
+/// first, as tobj refuses other malformed lines. A material that does not load leaves the
+/// mesh untextured (see `load_obj`).
+fn load_mtl(path: &Path) -> tobj::MTLLoadResult {
+    let text = std::fs::read(path).map_err(|_| tobj::LoadError::OpenFileFailed)?;
+    for line in text.split(|&b| b == b'\n') {
+        let line = String::from_utf8_lossy(line);
+        let mut words = line.split_whitespace();
+        if matches!(words.next(), Some("Ka" | "Kd" | "Ks" | "Ke")) && words.count() < 3 {
+            return Err(tobj::LoadError::MaterialParseError);
+        }
+    }
+    tobj::load_mtl_buf(&mut text.as_slice())
 }
 
 fn load_stl(path: &Path) -> Result<LoadedMesh, MeshError> {
@@ -311,7 +336,7 @@ pub fn write_texture(texture: &Texture, path: &Path) -> Result<(), MeshError> {
     let bytes = crate::encode::png_rgb(texture.width, texture.height, &rgb);
     std::fs::write(path, bytes).map_err(|source| MeshError::Write {
         path: path.to_owned(),
-        source,
+        error: source,
     })
 }
 
@@ -336,7 +361,10 @@ pub fn write_obj(
         if !texture_file.is_empty() {
             let _ = writeln!(m, "map_Kd {texture_file}");
         }
-        std::fs::write(&mtl, m).map_err(|source| MeshError::Write { path: mtl, source })?;
+        std::fs::write(&mtl, m).map_err(|source| MeshError::Write {
+            path: mtl,
+            error: source,
+        })?;
     }
     for p in &mesh.positions {
         let _ = writeln!(s, "v {} {} {}", p.x, p.y, p.z);
@@ -363,7 +391,7 @@ pub fn write_obj(
     }
     std::fs::write(path, s).map_err(|source| MeshError::Write {
         path: path.to_owned(),
-        source,
+        error: source,
     })
 }
 
@@ -572,5 +600,25 @@ mod tests {
             load_mesh(Path::new("m.ply")),
             Err(MeshError::Format { .. })
         ));
+    }
+
+    /// The io reason is in the message once, and not again as a source.
+    #[test]
+    fn a_write_error_shows_its_reason_once() {
+        let dir = tempfile::tempdir().unwrap();
+        let e = write_texture(
+            &Texture::from_rgb8(1, 1, &[0, 0, 0]),
+            &dir.path().join("no/such/folder/t.png"),
+        )
+        .unwrap_err();
+        let text = grasp_schema::error::chain(&e).to_string();
+        assert_eq!(text, e.to_string());
+        assert!(std::error::Error::source(&e).is_none());
+        assert_eq!(text.matches("t.png").count(), 1, "{text}");
+        assert_eq!(
+            text.matches("No such file or directory").count(),
+            1,
+            "{text}"
+        );
     }
 }

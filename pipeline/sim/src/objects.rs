@@ -410,7 +410,7 @@ pub struct UrdfFiles {
 pub fn write_urdf(model: &ObjectModel, dir: &Path) -> Result<UrdfFiles, MeshError> {
     let werr = |path: &Path, source: std::io::Error| MeshError::Write {
         path: path.to_owned(),
-        source,
+        error: source,
     };
     std::fs::create_dir_all(dir).map_err(|e| werr(dir, e))?;
     let visual = dir.join("visual.obj");

@@ -126,10 +126,10 @@ pub enum ObjectsTableError {
     Table { path: String, message: String },
 }
 
-fn terr(path: &Path, e: impl std::fmt::Display) -> ObjectsTableError {
+fn terr(path: &Path, e: &grasp_io::IoError) -> ObjectsTableError {
     ObjectsTableError::Table {
         path: path.display().to_string(),
-        message: e.to_string(),
+        message: grasp_schema::error::chain(e).to_string(),
     }
 }
 
@@ -140,12 +140,12 @@ pub fn objects_batch(rows: &[ObjectRecord]) -> Result<RecordBatch, arrow::error:
 
 /// Writes `rows` as one Parquet file.
 pub fn write_objects(path: &Path, rows: &[ObjectRecord]) -> Result<(), ObjectsTableError> {
-    grasp_io::stage_table::write_rows(path, objects_schema(), rows).map_err(|e| terr(path, e))
+    grasp_io::stage_table::write_rows(path, objects_schema(), rows).map_err(|e| terr(path, &e))
 }
 
 /// Reads every Parquet file of an `objects` folder, in file-name order.
 pub fn read_objects(dir: &Path) -> Result<Vec<ObjectRecord>, ObjectsTableError> {
-    grasp_io::stage_table::read_rows(dir).map_err(|e| terr(dir, e))
+    grasp_io::stage_table::read_rows(dir).map_err(|e| terr(dir, &e))
 }
 
 #[cfg(test)]

@@ -325,15 +325,12 @@ impl SceneSpec {
     }
 }
 
-/// Why a scene could not be made.
+/// Why a scene could not be made. The message holds the whole reason (the simulate stage
+/// reports a failed scene by its message alone), so nothing is returned from `source()`.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum SceneError {
-    #[error("scene {index}: {source}")]
-    Settle {
-        index: u64,
-        #[source]
-        source: SettleError,
-    },
+    #[error("scene {index}: {}", grasp_schema::error::chain(error))]
+    Settle { index: u64, error: SettleError },
     #[error(
         "scene {index}: object `{object_id}` left the view ({visible_px} pixels visible, touching the border: {at_border})"
     )]
@@ -497,7 +494,7 @@ fn generate_attempt(
     );
     let settle = world
         .settle(&spec.settle)
-        .map_err(|source| SceneError::Settle { index, source })?;
+        .map_err(|error| SceneError::Settle { index, error })?;
     let snapshot = world.snapshot();
 
     let aim = match spec.camera.aim {
@@ -641,5 +638,24 @@ impl SimScene {
             augment_of: None,
             augment_params: None,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The settle reason is in the message once, and not again as a source.
+    #[test]
+    fn a_settle_error_shows_its_reason_once() {
+        let e = SceneError::Settle {
+            index: 3,
+            error: SettleError::NonFinite { steps: 5 },
+        };
+        assert_eq!(
+            e.to_string(),
+            "scene 3: the physics became non-finite after 5 steps"
+        );
+        assert_eq!(grasp_schema::error::chain(&e).to_string(), e.to_string());
     }
 }

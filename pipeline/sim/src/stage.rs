@@ -277,6 +277,11 @@ fn record(model: &ObjectModel, urdf_rel: String) -> ObjectRecord {
 impl StageKind for ObjectsStage {
     type Params = ObjectsParams;
     const KIND: &'static str = "objects";
+    const WRITES: &'static [&'static str] = &[OBJECTS_TABLE];
+
+    fn reads(&self, _params: &Self::Params) -> grasp_engine::Reads {
+        grasp_engine::Reads::new()
+    }
 
     fn describe(&self) -> &'static str {
         "build object models (parametric tubes, OBJ/STL meshes): V-HACD collision parts, mass, inertia, URDF; writes an objects table"
@@ -517,6 +522,12 @@ pub struct SimulateStage;
 impl StageKind for SimulateStage {
     type Params = SimulateParams;
     const KIND: &'static str = "simulate";
+    const WRITES: &'static [&'static str] = &[Table::Scenes.name()];
+
+    /// Object models when an input has them (else its parametric tube).
+    fn reads(&self, _params: &Self::Params) -> grasp_engine::Reads {
+        grasp_engine::Reads::new().optional(OBJECTS_TABLE)
+    }
 
     fn describe(&self) -> &'static str {
         "simulate planetary scenes (terrain, rocks, a dropped object settled with rapier3d) and render RGB-D + mask into scenes"

@@ -28,10 +28,21 @@ pub enum SqlError {
         "grasp sql is read-only: only queries (SELECT, WITH, VALUES, EXPLAIN, SHOW, DESCRIBE) are allowed, got: {0}"
     )]
     ReadOnly(String),
-    #[error(transparent)]
-    DataFusion(#[from] DataFusionError),
-    #[error("reading workspace: {0}")]
+    /// DataFusion's error, shown once: DataFusion prints an error's source inside its message
+    /// and returns it from `source()` as well (a wrong column name gave the same "Schema
+    /// error: No field named …" three times), so the message is that of the deepest
+    /// DataFusion error of the chain ([`DataFusionError::find_root`]), with any cause below it
+    /// that the message lacks ([`grasp_schema::error::foreign`]), and there is no `source()`.
+    #[error("{}", grasp_schema::error::foreign(.0.find_root()))]
+    DataFusion(DataFusionError),
+    #[error("reading workspace")]
     Workspace(#[from] grasp_io::IoError),
+}
+
+impl From<DataFusionError> for SqlError {
+    fn from(e: DataFusionError) -> Self {
+        SqlError::DataFusion(e)
+    }
 }
 
 /// The schema that holds the union tables (`scenes`, `grasps`, …) and `runs`: a name no stage
@@ -187,5 +198,46 @@ mod tests {
             .unwrap()
             .to_string();
         assert!(n.contains("| 2 |"), "{n}");
+    }
+
+    /// DataFusion nests a wrong column's `SchemaError` three deep, each level printing the
+    /// one below: the message holds it once, and nothing follows it in the chain.
+    #[tokio::test]
+    async fn a_wrong_column_is_named_once() {
+        let ctx = session();
+        ctx.sql("CREATE TABLE t AS SELECT 1 AS a")
+            .await
+            .unwrap()
+            .collect()
+            .await
+            .unwrap();
+        let e = query(&ctx, "SELECT split FROM t").await.unwrap_err();
+        let text = grasp_schema::error::chain(&e).to_string();
+        assert_eq!(text.matches("No field named split").count(), 1, "{text}");
+        assert!(
+            text.starts_with("Schema error: No field named split"),
+            "{text}"
+        );
+        assert!(std::error::Error::source(&e).is_none());
+    }
+
+    /// A workspace whose manifest is not JSON: each cause once, in order.
+    #[tokio::test]
+    async fn a_broken_workspace_names_each_cause_once() {
+        let dir = tempfile::tempdir().unwrap();
+        let manifest = dir.path().join("stages/a/MANIFEST.json");
+        std::fs::create_dir_all(manifest.parent().unwrap()).unwrap();
+        std::fs::write(&manifest, "{ not json").unwrap();
+        let e = register_workspace(&session(), &Workspace::new(dir.path()))
+            .await
+            .unwrap_err();
+        assert!(matches!(e, SqlError::Workspace(_)), "{e:?}");
+        assert_eq!(e.to_string(), "reading workspace");
+        let text = grasp_schema::error::chain(&e).to_string();
+        let parts: Vec<&str> = text.split(": ").collect();
+        assert_eq!(parts[0], "reading workspace", "{text}");
+        assert!(parts[1].starts_with("parsing manifest "), "{text}");
+        assert_eq!(text.matches("MANIFEST.json").count(), 1, "{text}");
+        assert_eq!(text.matches("key must be a string").count(), 1, "{text}");
     }
 }

@@ -64,7 +64,7 @@ pub enum TrainError {
         mismatched: Vec<String>,
         unexpected: Vec<String>,
     },
-    #[error("{op} {path}: {source}")]
+    #[error("{op} {path}")]
     Io {
         op: &'static str,
         path: PathBuf,
@@ -102,5 +102,25 @@ pub fn default_device() -> candle_core::Device {
     #[cfg(not(feature = "cuda"))]
     {
         candle_core::Device::Cpu
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The io error is the source, not part of the message: the chain holds it once.
+    #[test]
+    fn an_io_error_shows_its_cause_once() {
+        let e = TrainError::Io {
+            op: "reading",
+            path: "/c/model.json".into(),
+            source: std::io::Error::new(std::io::ErrorKind::NotFound, "gone away"),
+        };
+        assert_eq!(e.to_string(), "reading /c/model.json");
+        assert_eq!(
+            grasp_schema::error::chain(&e).to_string(),
+            "reading /c/model.json: gone away"
+        );
     }
 }

@@ -59,6 +59,15 @@ pub struct PredictStage;
 impl StageKind for PredictStage {
     type Params = PredictParams;
     const KIND: &'static str = "predict";
+    const WRITES: &'static [&'static str] = &[Table::Predictions.name()];
+
+    /// Scenes (and splits, to select a subset) from its inputs; the checkpoint is a folder
+    /// named in its params, from outside the pipeline.
+    fn reads(&self, _params: &PredictParams) -> grasp_engine::Reads {
+        grasp_engine::Reads::new()
+            .required(Table::Scenes.name())
+            .optional(Table::Splits.name())
+    }
 
     fn describe(&self) -> &'static str {
         "predict the scenes of its inputs with a saved checkpoint (a folder written by a train stage); writes predictions"

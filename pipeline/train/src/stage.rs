@@ -35,7 +35,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
 use grasp_augment::AugmentConfig;
-use grasp_engine::{StageContext, StageError, StageKind};
+use grasp_engine::{Reads, StageContext, StageError, StageKind};
 use grasp_geom::GraspRect;
 use grasp_io::{TableWriter, WriteOptions};
 use grasp_schema::{GraspRecord, MetricRecord, PredictionRecord, SceneRecord, SplitRecord, Table};
@@ -298,9 +298,22 @@ impl TrainParams {
     }
 }
 
-/// Kinds whose output `init_from` accepts: `train`, and `search` (grasp-search), whose output
-/// is its best trial's `train` output (`checkpoints/best/` included).
-pub const INIT_FROM_KINDS: [&str; 2] = ["train", "search"];
+/// The artifact of a `train` (or `search`) output that `init_from` and `predict` read: its
+/// `checkpoints/` folder.
+pub const CHECKPOINT: &str = "checkpoint";
+
+/// What a stage training on `params` reads: scenes, grasps and splits, and the checkpoint of
+/// its `init_from` input.
+pub fn train_reads(params: &TrainParams) -> Reads {
+    let r = Reads::new()
+        .required(Table::Scenes.name())
+        .required(Table::Grasps.name())
+        .required(Table::Splits.name());
+    match &params.init_from {
+        Some(from) => r.required_from(CHECKPOINT, from.clone()),
+        None => r,
+    }
+}
 
 /// The `train` stage kind.
 #[derive(Debug, Default)]
@@ -309,6 +322,12 @@ pub struct Train;
 impl StageKind for Train {
     type Params = TrainParams;
     const KIND: &'static str = "train";
+    const WRITES: &'static [&'static str] =
+        &[Table::Metrics.name(), Table::Predictions.name(), CHECKPOINT];
+
+    fn reads(&self, params: &TrainParams) -> Reads {
+        train_reads(params)
+    }
     /// 2: the grasp map's output layer starts near zero and its geometry is taught around
     /// each success ([`crate::grasp_map`]).
     const VERSION: u32 = 2;
@@ -330,11 +349,7 @@ impl StageKind for Train {
                         "init_from: `{from}` must be one of this stage's inputs"
                     ));
                 }
-                Some(kind) if !INIT_FROM_KINDS.contains(&kind.as_str()) => {
-                    return Err(format!(
-                        "init_from: `{from}` is a `{kind}` stage, not a `train` stage"
-                    ));
-                }
+                // That it holds a checkpoint is the contract's check (`train_reads`).
                 Some(_) => {}
             }
         }

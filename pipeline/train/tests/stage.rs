@@ -36,6 +36,14 @@ struct SynthParams {
 impl StageKind for Synth {
     type Params = SynthParams;
     const KIND: &'static str = "synth";
+    const WRITES: &'static [&'static str] = &[
+        Table::Scenes.name(),
+        Table::Grasps.name(),
+        Table::Splits.name(),
+    ];
+    fn reads(&self, _: &Self::Params) -> grasp_engine::Reads {
+        grasp_engine::Reads::new()
+    }
     fn describe(&self) -> &'static str {
         "test: synthetic bar scenes"
     }
@@ -286,7 +294,13 @@ fn validation_names_bad_params() {
         Plan::load(p, &registry()).unwrap_err().to_string()
     };
     assert!(bad("init_from: nope", "data").contains("init_from"));
-    assert!(bad("init_from: data", "data").contains("not a `train` stage"));
+    assert!(
+        bad("init_from: data", "data").contains(
+            "reads `checkpoint` from `data`, but `data`, a `synth` stage, does not write it (kinds that do: `train`)"
+        ),
+        "{}",
+        bad("init_from: data", "data")
+    );
     assert!(bad("optimizer: { lr: -1 }", "data").contains("optimizer.lr"));
     assert!(bad("epochz: 3", "data").contains("epochz"));
     assert!(bad("optimizer: { kind: adam, nesterov: true }", "data").contains("nesterov"));

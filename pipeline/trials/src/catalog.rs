@@ -13,6 +13,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use grasp_engine::InputOutput;
+use grasp_schema::error::chain;
 use grasp_sim::objects::{ObjectKind, ObjectModel, read_urdf, tube_model};
 use grasp_sim::objects_table::{OBJECTS_TABLE, read_objects};
 use grasp_sim::scene::{SceneError, SceneSpec, SimScene, generate_scene, scene_id};
@@ -75,7 +76,7 @@ pub fn read_object_models(
     let rows = read_objects(&dir).map_err(|e| CatalogError::Objects {
         stage: stage.into(),
         path: dir.clone(),
-        message: e.to_string(),
+        message: chain(&e).to_string(),
     })?;
     let mut out = Vec::with_capacity(rows.len());
     for r in rows {
@@ -89,7 +90,7 @@ pub fn read_object_models(
             CatalogError::Objects {
                 stage: stage.into(),
                 path: urdf.clone(),
-                message: e.to_string(),
+                message: chain(&e).to_string(),
             }
         })?;
         out.push(Arc::new(m));
@@ -109,7 +110,7 @@ impl SceneCatalog {
             objects.push(Arc::new(tube_model("tube_000", &params.tube.dims(0, 0))));
         }
         let terrain = TerrainSource::load(&spec.ground, base_dir)
-            .map_err(|e| CatalogError::Ground(e.to_string()))?;
+            .map_err(|e| CatalogError::Ground(chain(&e).to_string()))?;
         let ids = (0..params.scenes)
             .map(|i| {
                 let o = &objects[(i % objects.len() as u64) as usize];

@@ -184,10 +184,10 @@ pub enum ExecuteError {
     Table { path: String, message: String },
 }
 
-fn terr(path: &Path, e: impl std::fmt::Display) -> ExecuteError {
+fn terr(path: &Path, e: &grasp_io::IoError) -> ExecuteError {
     ExecuteError::Table {
         path: path.display().to_string(),
-        message: e.to_string(),
+        message: grasp_schema::error::chain(e).to_string(),
     }
 }
 
@@ -198,12 +198,12 @@ pub fn executions_batch(rows: &[ExecutionRecord]) -> Result<RecordBatch, arrow::
 
 /// Writes `rows` as one Parquet file.
 pub fn write_executions(path: &Path, rows: &[ExecutionRecord]) -> Result<(), ExecuteError> {
-    grasp_io::stage_table::write_rows(path, execute_schema(), rows).map_err(|e| terr(path, e))
+    grasp_io::stage_table::write_rows(path, execute_schema(), rows).map_err(|e| terr(path, &e))
 }
 
 /// Reads every Parquet file of an `executions` folder, in file-name order.
 pub fn read_executions(dir: &Path) -> Result<Vec<ExecutionRecord>, ExecuteError> {
-    grasp_io::stage_table::read_rows(dir).map_err(|e| terr(dir, e))
+    grasp_io::stage_table::read_rows(dir).map_err(|e| terr(dir, &e))
 }
 
 fn not_run(p: &PredictionRecord, why: String) -> ExecutionRecord {

@@ -56,14 +56,14 @@ impl Default for RecordSpec {
     }
 }
 
-/// Why a recording failed.
+/// Why a recording failed. The io error is written into the message (and not returned from
+/// `source()`): the label stage records a failed recording by its message alone.
 #[derive(Debug, thiserror::Error)]
 pub enum RecordError {
-    #[error("writing frame {path}: {source}")]
+    #[error("writing frame {path}: {}", grasp_schema::error::foreign(error))]
     Write {
         path: PathBuf,
-        #[source]
-        source: std::io::Error,
+        error: std::io::Error,
     },
 }
 
@@ -120,7 +120,7 @@ pub fn record_trial(
 ) -> Result<(TrialOutcome, Vec<PathBuf>), RecordError> {
     std::fs::create_dir_all(dir).map_err(|source| RecordError::Write {
         path: dir.to_owned(),
-        source,
+        error: source,
     })?;
     let ground = scene.world.scene.terrain.height_at(cmd.x_m, cmd.y_m);
     let target = DVec3::new(cmd.x_m, cmd.y_m, ground + 0.04);
@@ -144,7 +144,7 @@ pub fn record_trial(
         if let Err(source) = std::fs::write(&path, png) {
             error.get_or_insert(RecordError::Write {
                 path: path.clone(),
-                source,
+                error: source,
             });
         }
         files.push(path);
@@ -161,4 +161,20 @@ pub fn record_trial(
         return Err(e);
     }
     Ok((outcome, files))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The io reason is in the message once, and not again as a source.
+    #[test]
+    fn a_write_error_shows_its_reason_once() {
+        let e = RecordError::Write {
+            path: "/d/frame_0001.png".into(),
+            error: std::io::Error::other("disk full"),
+        };
+        assert_eq!(e.to_string(), "writing frame /d/frame_0001.png: disk full");
+        assert_eq!(grasp_schema::error::chain(&e).to_string(), e.to_string());
+    }
 }

@@ -4,7 +4,7 @@ use std::collections::{BTreeMap, HashSet};
 use std::path::{Path, PathBuf};
 
 use grasp_engine::{InputOutput, StageContext, StageError, StageKind};
-use grasp_schema::{GraspRecord, PredictionRecord, SceneRecord, Table};
+use grasp_schema::{GraspRecord, PredictionRecord, Table};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -92,17 +92,9 @@ pub struct LabelParams {
     /// Debug recording of some trials as PNG frames under `debug/` (default: none).
     #[serde(default)]
     pub record: Option<RecordTrials>,
-    /// Write the labelled scenes' rows too, so the output is a dataset like `ingest`'s
-    /// (default true).
-    #[serde(default = "d_true")]
-    pub pass_scenes: bool,
     /// Worker threads (default 0: all cores). The output does not depend on it.
     #[serde(default)]
     pub threads: usize,
-}
-
-fn d_true() -> bool {
-    true
 }
 
 impl Default for LabelParams {
@@ -172,7 +164,8 @@ fn check_inputs(inputs: &BTreeMap<String, String>, what: &str) -> Result<(), Str
 pub struct LabelStage;
 
 struct SceneResult {
-    scene: Option<SceneRecord>,
+    /// Whether the scene was regenerated and its trials ran.
+    labelled: bool,
     grasps: Vec<GraspRecord>,
     error: Option<String>,
 }
@@ -180,9 +173,20 @@ struct SceneResult {
 impl StageKind for LabelStage {
     type Params = LabelParams;
     const KIND: &'static str = "label";
+    /// Grasps only: the scenes are the `simulate` stage's, read from it (no stage republishes
+    /// another's table).
+    const WRITES: &'static [&'static str] = &[Table::Grasps.name()];
+
+    /// The scenes of a `simulate` input (it regenerates them), object models when an input
+    /// has them.
+    fn reads(&self, _params: &Self::Params) -> grasp_engine::Reads {
+        grasp_engine::Reads::new()
+            .required(Table::Scenes.name())
+            .optional(grasp_sim::objects_table::OBJECTS_TABLE)
+    }
 
     fn describe(&self) -> &'static str {
-        "label simulated scenes by grasp trials (floating two-pad gripper, the reference's Monte-Carlo protocol); writes grasps (label_source sim_trial) and the scenes"
+        "label simulated scenes by grasp trials (floating two-pad gripper, the reference's Monte-Carlo protocol); writes grasps (label_source sim_trial); the scenes stay the simulate stage's"
     }
 
     fn shardable(&self) -> bool {
@@ -238,11 +242,6 @@ impl StageKind for LabelStage {
             .build()
             .map_err(|e| StageError::msg(format!("thread pool: {e}")))?;
         let bar = ctx.progress(indices.len() as u64, "scenes");
-        let mut scenes_w = if p.pass_scenes {
-            Some(ctx.writer(Table::Scenes)?)
-        } else {
-            None
-        };
         let mut grasps_w = ctx.writer(Table::Grasps)?;
         let (mut trials, mut successes, mut scenes_done) = (0usize, 0usize, 0usize);
         let chunk = (pool.current_num_threads() * 4).max(8);
@@ -260,11 +259,8 @@ impl StageKind for LabelStage {
                 if let Some(e) = r.error {
                     ctx.warn(e);
                 }
-                if let Some(s) = r.scene {
+                if r.labelled {
                     scenes_done += 1;
-                    if let Some(w) = scenes_w.as_mut() {
-                        w.write_records(std::slice::from_ref(&s))?;
-                    }
                 }
                 trials += r.grasps.len();
                 successes += r.grasps.iter().filter(|g| g.success).count();
@@ -272,9 +268,6 @@ impl StageKind for LabelStage {
             }
         }
         bar.finish_and_clear();
-        if let Some(w) = scenes_w {
-            w.finish()?;
-        }
         grasps_w.finish()?;
         ctx.info(format!(
             "labelled {scenes_done} scenes: {trials} trials, {successes} successes ({:.1}%)",
@@ -311,14 +304,14 @@ fn label_one(
     // A scene that fails to regenerate failed in the simulate stage too (same draws).
     let Ok(scene) = cat.scene(index) else {
         return SceneResult {
-            scene: None,
+            labelled: false,
             grasps: Vec::new(),
             error: None,
         };
     };
     if !present.contains(&scene.scene_id) {
         return SceneResult {
-            scene: None,
+            labelled: false,
             grasps: Vec::new(),
             error: Some(format!(
                 "scene {index} ({}) regenerated but is not in the simulate output; skipped",
@@ -367,9 +360,8 @@ fn label_one(
         .enumerate()
         .map(|(k, t)| t.record(&scene.scene_id, k as u32, &scene.camera, &geometry))
         .collect();
-    let source = cat.object(index).source_path.clone();
     SceneResult {
-        scene: Some(scene.record(&source)),
+        labelled: true,
         grasps,
         error,
     }
@@ -443,6 +435,14 @@ pub struct ExecuteStage;
 impl StageKind for ExecuteStage {
     type Params = ExecuteParams;
     const KIND: &'static str = "execute";
+    const WRITES: &'static [&'static str] = &[EXECUTIONS_TABLE];
+
+    fn reads(&self, _params: &Self::Params) -> grasp_engine::Reads {
+        grasp_engine::Reads::new()
+            .required(Table::Predictions.name())
+            .required(Table::Scenes.name())
+            .optional(grasp_sim::objects_table::OBJECTS_TABLE)
+    }
 
     fn describe(&self) -> &'static str {
         "execute predicted grasp rectangles as simulated trials on their scenes; writes an executions table (success, lift, contacts)"

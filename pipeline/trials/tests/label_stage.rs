@@ -17,6 +17,10 @@ struct FakePredict;
 impl StageKind for FakePredict {
     type Params = serde_json::Value;
     const KIND: &'static str = "fake_predict";
+    const WRITES: &'static [&'static str] = &[Table::Predictions.name()];
+    fn reads(&self, _: &Self::Params) -> grasp_engine::Reads {
+        grasp_engine::Reads::new().required(Table::Grasps.name())
+    }
     fn describe(&self) -> &'static str {
         "test: predictions from labels"
     }
@@ -110,7 +114,7 @@ fn label_yaml(threads: usize) -> String {
 }
 
 #[test]
-fn label_is_deterministic_across_threads_and_passes_scenes_through() {
+fn label_is_deterministic_across_threads_and_regenerates_the_simulated_scenes() {
     let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
     let pa = run(a.path(), &label_yaml(1));
     let pb = run(b.path(), &label_yaml(2));
@@ -132,13 +136,26 @@ fn label_is_deterministic_across_threads_and_passes_scenes_through() {
             t.lifted_height_m >= 0.05 && t.contact_left && t.contact_right
         );
     }
-    // The regenerated scenes are the simulate stage's rows exactly.
+    // The scenes stay the simulate stage's (no copy), and the scenes label regenerated to
+    // run its trials are those rows exactly.
+    assert!(!m.tables.contains_key("scenes"), "{:?}", m.tables);
     let ms = pa.workspace.read_manifest("sim").unwrap().unwrap();
     let sim: Vec<SceneRecord> =
         grasp_io::read_records(&pa.workspace.table_dir("sim", &ms, "scenes")).unwrap();
-    let lab: Vec<SceneRecord> =
-        grasp_io::read_records(&pa.workspace.table_dir("label", &m, "scenes")).unwrap();
-    assert_eq!(sim, lab);
+    let input = grasp_engine::InputOutput {
+        stage: "sim".into(),
+        kind: "simulate".into(),
+        manifest: ms.clone(),
+        dir: pa.workspace.output_dir("sim").join(&ms.version),
+    };
+    let cat =
+        grasp_trials::catalog::SceneCatalog::from_input(&input, Vec::new(), &pa.base_dir).unwrap();
+    assert_eq!(sim.len(), 3);
+    for row in &sim {
+        let i = cat.index_of(&row.scene_id).unwrap();
+        let again = cat.scene(i).unwrap();
+        assert_eq!(&again.record(&cat.object(i).source_path), row);
+    }
 }
 
 #[test]
@@ -154,7 +171,6 @@ fn manual_mode_records_frames_and_execute_runs_predictions() {
     kind: label
     inputs: [sim]
     params:
-      pass_scenes: false
       manual: [ { scene_index: 1, x_px: 80, y_px: 60, theta_rad: 0.3, opening_m: 0.06 } ]
   predict:
     kind: fake_predict
@@ -292,10 +308,10 @@ stages:
     let mut sim_ids: Vec<&str> = sim.iter().map(|s| s.scene_id.as_str()).collect();
     sim_ids.sort_unstable();
     for stage in ["label", "label_via_sim"] {
-        let scenes: Vec<SceneRecord> = grasp_io::read_records(&read(stage, "scenes")).unwrap();
         let grasps: Vec<GraspRecord> = grasp_io::read_records(&read(stage, "grasps")).unwrap();
-        let mut ids: Vec<&str> = scenes.iter().map(|s| s.scene_id.as_str()).collect();
+        let mut ids: Vec<&str> = grasps.iter().map(|g| g.scene_id.as_str()).collect();
         ids.sort_unstable();
+        ids.dedup();
         assert_eq!(ids, sim_ids, "{stage}: every simulated scene is labelled");
         for id in &sim_ids {
             let n = grasps.iter().filter(|g| g.scene_id == *id).count();

@@ -74,6 +74,7 @@ pub fn predict(args: &PredictArgs) -> Result<()> {
         .with_context(|| format!("loading the checkpoint {}", args.checkpoint.display()))?;
     let load_s = t.elapsed().as_secs_f64();
     let rgb = image::open(&args.image)
+        .map_err(grasp_schema::error::Foreign)
         .with_context(|| format!("reading {}", args.image.display()))?
         .to_rgb8();
     let depth = args

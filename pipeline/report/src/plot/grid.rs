@@ -243,7 +243,7 @@ impl ImageGrid {
         img.save_with_format(path, image::ImageFormat::Png)
             .map_err(|source| PlotError::Image {
                 what: path.display().to_string(),
-                source,
+                source: source.into(),
             })?;
         Ok((w, h))
     }
@@ -266,13 +266,26 @@ pub fn decode_png(bytes: &[u8], what: &str) -> Result<RgbImage, PlotError> {
         .map(|i| i.to_rgb8())
         .map_err(|source| PlotError::Image {
             what: what.to_owned(),
-            source,
+            source: source.into(),
         })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A PNG that does not decode: `image`'s reason once, after what it was.
+    #[test]
+    fn a_bad_png_shows_its_reason_once() {
+        let e = decode_png(b"not a png", "scene s1").unwrap_err();
+        let text = grasp_schema::error::chain(&e).to_string();
+        assert_eq!(e.to_string(), "image scene s1");
+        let reason = text
+            .strip_prefix("image scene s1: ")
+            .expect("the reason follows");
+        assert!(!reason.is_empty());
+        assert_eq!(text.matches(reason).count(), 1, "{text}");
+    }
 
     #[test]
     fn tiny_predictions_are_grown_to_a_visible_size() {

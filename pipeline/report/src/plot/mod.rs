@@ -29,11 +29,11 @@ pub enum PlotError {
     Draw { what: String, message: String },
     #[error("font: {0}")]
     Font(String),
-    #[error("image {what}: {source}")]
+    #[error("image {what}")]
     Image {
         what: String,
         #[source]
-        source: image::ImageError,
+        source: grasp_schema::error::Foreign<image::ImageError>,
     },
 }
 
