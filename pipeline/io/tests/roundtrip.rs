@@ -150,7 +150,11 @@ fn wrong_table_names_the_file_and_column() {
     // The file in the message, the column in its cause: each once.
     let msg = grasp_schema::error::chain(&err).to_string();
     assert_eq!(msg.matches(&part.display().to_string()).count(), 1, "{msg}");
-    assert_eq!(msg.matches("column `source` is missing").count(), 1, "{msg}");
+    assert_eq!(
+        msg.matches("column `source` is missing").count(),
+        1,
+        "{msg}"
+    );
 }
 
 #[test]
