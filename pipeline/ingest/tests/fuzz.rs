@@ -390,7 +390,7 @@ fn seeds_read() {
 /// A `.npy` file: header dict `header` (padded as NumPy pads it), then `data`.
 fn npy_bytes(header: &str, data: &[u8]) -> Vec<u8> {
     let mut h = header.to_owned();
-    while (10 + h.len() + 1) % 64 != 0 {
+    while !(10 + h.len() + 1).is_multiple_of(64) {
         h.push(' ');
     }
     h.push('\n');
@@ -418,18 +418,38 @@ fn regression_npy_header_declaring_terabytes() {
     graspnet_original().regression(4, &Input::Random(bytes));
 }
 
-/// Found: a `meta.mat` matrix whose dimensions multiply past `i32::MAX` made matfile 0.5 panic
-/// (`attempt to multiply with overflow` in `parse_numeric_matrix_subelements`, debug builds;
-/// release builds wrap). `read_meta` now reports the file as malformed.
+/// Found: matfile 0.5 panics on two kinds of malformed `meta.mat` (debug builds; release builds
+/// wrap and read garbage): a matrix whose dimensions multiply past `i32::MAX` (`attempt to
+/// multiply with overflow` in `parse_numeric_matrix_subelements`), and a data element whose
+/// size is near `u32::MAX` (the same in `ceil_to_multiple`, `parse.rs:185`, rounding it up to 8).
+/// `read_meta` now reports such a file as malformed.
 #[test]
-fn regression_mat_dimensions_overflow() {
-    if let Some(t) = graspnet_meta() {
-        t.regression(
-            1,
-            &Input::Edits(vec![Edit::Overwrite {
-                at: 160,
-                with: vec![0, 0, 0, 3, 43],
-            }]),
+fn regression_mat_parser_overflows() {
+    let Some(t) = graspnet_meta() else {
+        return;
+    };
+    let cases = [
+        // The dimensions of the first matrix (`cls_indexes`): 1 × 722,665,472.
+        Edit::Overwrite {
+            at: 160,
+            with: vec![0, 0, 0, 3, 43],
+        },
+        // The size of the first data element: 0xFFFFFFFF.
+        Edit::Overwrite {
+            at: 132,
+            with: vec![0xff; 4],
+        },
+    ];
+    for edit in cases {
+        let input = Input::Edits(vec![edit]);
+        t.regression(1, &input);
+        // And it is the parser's failure that is reported (the panic was caught).
+        let path = t.dir().join("meta.mat");
+        std::fs::write(&path, input.apply(&t.seed_bytes(1))).unwrap();
+        let err = graspnet::read_meta(&path).unwrap_err().to_string();
+        assert!(
+            err.contains("meta.mat") && err.contains("parser failed"),
+            "{err}"
         );
     }
 }

@@ -275,7 +275,7 @@ fn regression_mtl_colour_line_cut_short() {
 fn regression_dem_header_declaring_terabytes() {
     let mut header =
         "{'descr': '<f4', 'fortran_order': False, 'shape': (1000000, 1000000), }".to_owned();
-    while (10 + header.len() + 1) % 64 != 0 {
+    while !(10 + header.len() + 1).is_multiple_of(64) {
         header.push(' ');
     }
     header.push('\n');

@@ -283,8 +283,11 @@ pub struct Target {
     /// Other files an error may name: the readers check some files against others (a depth
     /// image's size against the rgb image's), and blame the one that does not match.
     also: Vec<String>,
-    read: Box<dyn Fn(&Path, &Path) -> Result<(), String>>,
+    read: Box<Reader>,
 }
+
+/// A reader under test: (the item's folder, the fuzzed file) → `Ok` or the error's message.
+pub type Reader = dyn Fn(&Path, &Path) -> Result<(), String>;
 
 impl Target {
     pub fn new(
@@ -331,6 +334,11 @@ impl Target {
     /// The item's folder.
     pub fn dir(&self) -> &Path {
         self.dir.path()
+    }
+
+    /// Seed `seed`'s bytes.
+    pub fn seed_bytes(&self, seed: usize) -> Vec<u8> {
+        self.seeds[seed].1.clone()
     }
 
     /// Other file names (or paths) an error may name instead of the fuzzed file's.
