@@ -39,10 +39,12 @@ fn error_message(stderr: &str) -> &str {
 fn assert_each_cause_once(stderr: &str) {
     let message = error_message(stderr).trim_end();
     let parts: Vec<&str> = message.split(": ").map(str::trim).collect();
+    // A short part (a stage name) may well occur inside a longer one.
+    let repeats = |x: &str, y: &str| x.len() > 12 && y.contains(x);
     for (i, a) in parts.iter().enumerate() {
         for b in &parts[i + 1..] {
             assert!(
-                !(a.len() > 12 && b.contains(a)) && !(b.len() > 12 && a.contains(b)),
+                !(repeats(a, b) || repeats(b, a)),
                 "`{a}` and `{b}` repeat a cause in: {message}"
             );
         }
