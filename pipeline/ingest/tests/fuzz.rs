@@ -134,7 +134,7 @@ fn fuzz_cornell_pcd() {
 #[test]
 fn fuzz_cornell_png() {
     if let Some(t) = cornell_png() {
-        t.fuzz(64);
+        t.fuzz(128);
     }
 }
 
@@ -207,7 +207,7 @@ fn fuzz_jacquard_grasps() {
 #[test]
 fn fuzz_jacquard_png() {
     if let Some(t) = jacquard_png() {
-        t.fuzz(64);
+        t.fuzz(128);
     }
 }
 
@@ -334,7 +334,7 @@ fn graspnet_original() -> Target {
 #[test]
 fn fuzz_graspnet_flat() {
     if let Some(t) = graspnet_flat() {
-        t.fuzz(64);
+        t.fuzz(96);
     }
 }
 

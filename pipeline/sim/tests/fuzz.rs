@@ -204,28 +204,28 @@ fn heightmap() -> Target {
 #[test]
 fn fuzz_obj() {
     if let Some(t) = obj() {
-        t.fuzz(128);
+        t.fuzz(256);
     }
 }
 
 #[test]
 fn fuzz_stl() {
     if let Some(t) = stl() {
-        t.fuzz(128);
+        t.fuzz(256);
     }
 }
 
 #[test]
 fn fuzz_texture() {
     if let Some(t) = texture() {
-        t.fuzz(64);
+        t.fuzz(128);
     }
 }
 
 #[test]
 fn fuzz_urdf() {
     if let Some(t) = urdf() {
-        t.fuzz(128);
+        t.fuzz(256);
     }
 }
 
@@ -238,7 +238,7 @@ fn fuzz_dem() {
 
 #[test]
 fn fuzz_heightmap() {
-    heightmap().fuzz(128);
+    heightmap().fuzz(256);
 }
 
 /// Every seed reads as it is.

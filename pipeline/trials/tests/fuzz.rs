@@ -69,7 +69,7 @@ fn gripper() -> Option<Target> {
 #[test]
 fn fuzz_gripper() {
     if let Some(t) = gripper() {
-        t.fuzz(192);
+        t.fuzz(256);
     }
 }
 
