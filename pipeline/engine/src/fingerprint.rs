@@ -1,5 +1,6 @@
 //! Canonical JSON and fingerprints.
 
+use std::fmt::Write as _;
 use std::path::Path;
 
 use serde_json::Value;
@@ -167,7 +168,7 @@ impl HashCache {
             // not cached.
             let f = file.to_string_lossy();
             if !f.contains(['\t', '\n']) {
-                text.push_str(&format!("{len}\t{mtime}\t{hash}\t{f}\n"));
+                let _ = writeln!(text, "{len}\t{mtime}\t{hash}\t{f}");
             }
         }
         let tmp = path.with_extension(format!("tsv.{}.tmp", std::process::id()));
@@ -237,7 +238,7 @@ mod tests {
         std::fs::copy(a.join("x.txt"), b.join("x.txt")).unwrap();
         std::fs::copy(a.join("sub/y.txt"), b.join("sub/y.txt")).unwrap();
         assert_eq!(
-            source_digest(&[b.clone()], &mut HashCache::default()).unwrap(),
+            source_digest(std::slice::from_ref(&b), &mut HashCache::default()).unwrap(),
             d0
         );
 
@@ -245,7 +246,7 @@ mod tests {
         // is gone; a changed size is seen through the cache.
         std::fs::write(b.join("x.txt"), "onE").unwrap();
         assert_ne!(
-            source_digest(&[b.clone()], &mut HashCache::default()).unwrap(),
+            source_digest(std::slice::from_ref(&b), &mut HashCache::default()).unwrap(),
             d0
         );
         std::fs::write(a.join("x.txt"), "one!").unwrap();

@@ -122,15 +122,22 @@ impl StageKind for Fail {
         "test: fails"
     }
     fn run(&self, _: &ConcatParams, ctx: &StageContext) -> Result<(), StageError> {
-        let mut w = ctx.writer(Table::Splits)?;
-        w.write_records(&[SplitRecord {
-            scene_id: "x".into(),
-            scheme: "t".into(),
-            fold: 0,
-            subset: "train".into(),
-        }])?;
+        one_split_row(ctx)?;
         Err(StageError::msg("this stage always fails"))
     }
+}
+
+/// Writes one `splits` row into the stage's staging folder.
+fn one_split_row(ctx: &StageContext) -> Result<(), StageError> {
+    let mut w = ctx.writer(Table::Splits)?;
+    w.write_records(&[SplitRecord {
+        scene_id: "x".into(),
+        scheme: "t".into(),
+        fold: 0,
+        subset: "train".into(),
+    }])?;
+    w.finish()?;
+    Ok(())
 }
 
 /// Writes a split row per line of an external text file (a stand-in for a dataset).
@@ -198,15 +205,7 @@ impl StageKind for Undeclared {
         "test: writes a table it does not declare"
     }
     fn run(&self, _: &ConcatParams, ctx: &StageContext) -> Result<(), StageError> {
-        let mut w = ctx.writer(Table::Splits)?;
-        w.write_records(&[SplitRecord {
-            scene_id: "x".into(),
-            scheme: "t".into(),
-            fold: 0,
-            subset: "train".into(),
-        }])?;
-        w.finish()?;
-        Ok(())
+        one_split_row(ctx)
     }
 }
 
@@ -513,12 +512,11 @@ fn a_table_outside_the_contract_is_not_committed() {
         "workspace: ws\nstages:\n  u: { kind: undeclared }\n",
     );
     let p = plan(&path);
-    let s = grasp_engine::run(&p, &quiet());
-    let text = match s {
+    let failed = match grasp_engine::run(&p, &quiet()) {
         Err(e) => e.to_string(),
-        Ok(s) => format!("{:?}", s.stages[0].outcome),
+        Ok(s) => s.stages[0].outcome.label().to_owned(),
     };
-    assert!(text.contains("u"), "{text}");
+    assert!(failed.contains("fail"), "{failed}");
     let st = grasp_engine::status(&p).unwrap();
     assert_ne!(st[0].2, StageStatus::Fresh);
     assert!(p.workspace.read_manifest("u").unwrap().is_none());

@@ -343,14 +343,11 @@ impl StageKind for Train {
     ) -> Result<(), String> {
         params.check()?;
         if let Some(from) = &params.init_from {
-            match inputs.get(from) {
-                None => {
-                    return Err(format!(
-                        "init_from: `{from}` must be one of this stage's inputs"
-                    ));
-                }
-                // That it holds a checkpoint is the contract's check (`train_reads`).
-                Some(_) => {}
+            // That it holds a checkpoint is the contract's check (`train_reads`).
+            if !inputs.contains_key(from) {
+                return Err(format!(
+                    "init_from: `{from}` must be one of this stage's inputs"
+                ));
             }
         }
         Ok(())
