@@ -8,6 +8,7 @@
 #[path = "../../io/tests/support/fuzz.rs"]
 mod fuzz;
 
+use std::fmt::Write as _;
 use std::fs;
 use std::path::Path;
 
@@ -43,7 +44,7 @@ fn ascii_stl() -> Vec<u8> {
         s.push_str("  facet normal 0 0 0\n    outer loop\n");
         for i in t {
             let [x, y, z] = v[i];
-            s.push_str(&format!("      vertex {x} {y} {z}\n"));
+            writeln!(s, "      vertex {x} {y} {z}").unwrap();
         }
         s.push_str("    endloop\n  endfacet\n");
     }
