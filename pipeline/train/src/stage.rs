@@ -302,13 +302,17 @@ impl TrainParams {
 /// `checkpoints/` folder.
 pub const CHECKPOINT: &str = "checkpoint";
 
-/// What a stage training on `params` reads: scenes, grasps and splits, and the checkpoint of
-/// its `init_from` input.
+/// What a stage training on `params` reads: scenes and grasps, splits when `split` selects
+/// some, and the checkpoint of its `init_from` input.
 pub fn train_reads(params: &TrainParams) -> Reads {
     let r = Reads::new()
         .required(Table::Scenes.name())
-        .required(Table::Grasps.name())
-        .required(Table::Splits.name());
+        .required(Table::Grasps.name());
+    let r = if params.split.is_some() {
+        r.required(Table::Splits.name())
+    } else {
+        r.optional(Table::Splits.name())
+    };
     match &params.init_from {
         Some(from) => r.required_from(CHECKPOINT, from.clone()),
         None => r,
