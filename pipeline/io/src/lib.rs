@@ -8,6 +8,7 @@
 //! validate each file's schema against the table's, naming the file and the column on mismatch.
 
 mod atomic;
+pub mod npy;
 mod read;
 pub mod sample_data;
 pub mod stage_table;
