@@ -66,7 +66,7 @@ impl Reads {
 pub struct Contract {
     pub reads: Vec<Read>,
     /// Everything its kind can write ([`StageKind::WRITES`](crate::StageKind::WRITES)).
-    pub writes: Vec<&'static str>,
+    pub writes: &'static [&'static str],
 }
 
 impl Contract {
@@ -81,8 +81,8 @@ impl Contract {
 /// pipeline's other stages, to say which could provide it.
 pub(crate) fn unmet(
     contract: &Contract,
-    inputs: &BTreeMap<String, Contract>,
-    others: &BTreeMap<String, (Contract, &'static str)>,
+    inputs: &BTreeMap<&str, &Contract>,
+    others: &BTreeMap<&str, (&Contract, &'static str)>,
     kinds_writing: impl Fn(&str) -> Vec<&'static str>,
 ) -> Option<String> {
     let kinds_that_do = |name: &str| {
@@ -90,19 +90,12 @@ pub(crate) fn unmet(
         if kinds.is_empty() {
             "no stage kind writes it".to_owned()
         } else {
-            format!(
-                "kinds that do: {}",
-                kinds
-                    .iter()
-                    .map(|k| format!("`{k}`"))
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            )
+            format!("kinds that do: {}", ticked(kinds))
         }
     };
     for r in &contract.reads {
         let Some(from) = &r.from else { continue };
-        match (inputs.get(from), others.get(from)) {
+        match (inputs.get(from.as_str()), others.get(from.as_str())) {
             (None, _) => {
                 return Some(format!(
                     "reads `{}` from `{from}`, which is not one of its inputs",
@@ -127,14 +120,7 @@ pub(crate) fn unmet(
     let have = if inputs.is_empty() {
         "it has no inputs".to_owned()
     } else {
-        format!(
-            "none of its inputs ({}) writes it",
-            inputs
-                .keys()
-                .map(|k| format!("`{k}`"))
-                .collect::<Vec<_>>()
-                .join(", ")
-        )
+        format!("none of its inputs ({}) writes it", ticked(inputs.keys()))
     };
     let providers: Vec<String> = others
         .iter()
@@ -152,15 +138,24 @@ pub(crate) fn unmet(
     Some(format!("reads `{}`, but {have}: {hint}", need.name))
 }
 
+/// `` `a`, `b` ``.
+fn ticked(names: impl IntoIterator<Item = impl std::fmt::Display>) -> String {
+    names
+        .into_iter()
+        .map(|n| format!("`{n}`"))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     #[test]
     fn an_unmet_read_names_the_table_the_inputs_and_the_providers() {
-        let contract = |reads: Reads, writes: &[&'static str]| Contract {
+        let contract = |reads: Reads, writes: &'static [&'static str]| Contract {
             reads: reads.0,
-            writes: writes.to_vec(),
+            writes,
         };
         let train = contract(
             Reads::new()
@@ -171,17 +166,17 @@ mod tests {
         );
         let sim = contract(Reads::new(), &["scenes"]);
         let split = contract(Reads::new().required("scenes"), &["splits"]);
-        let inputs = BTreeMap::from([("sim".to_owned(), sim.clone())]);
+        let inputs = BTreeMap::from([("sim", &sim)]);
         let others = BTreeMap::from([
-            ("sim".to_owned(), (sim.clone(), "simulate")),
-            ("sim_splits".to_owned(), (split.clone(), "split")),
+            ("sim", (&sim, "simulate")),
+            ("sim_splits", (&split, "split")),
         ]);
         let msg = unmet(&train, &inputs, &others, |_| vec![]).unwrap();
         assert_eq!(
             msg,
             "reads `splits`, but none of its inputs (`sim`) writes it: add one of `sim_splits` (split) to its inputs"
         );
-        let inputs = BTreeMap::from([("sim".to_owned(), sim), ("s".to_owned(), split)]);
+        let inputs = BTreeMap::from([("sim", &sim), ("s", &split)]);
         assert_eq!(unmet(&train, &inputs, &others, |_| vec![]), None);
         let msg = unmet(&train, &BTreeMap::new(), &BTreeMap::new(), |t| {
             if t == "scenes" {
@@ -199,7 +194,7 @@ mod tests {
             Reads::new().required_from("checkpoint", "sim"),
             &["metrics"],
         );
-        let inputs = BTreeMap::from([("sim".to_owned(), others["sim"].0.clone())]);
+        let inputs = BTreeMap::from([("sim", &sim)]);
         assert_eq!(
             unmet(&init, &inputs, &others, |_| vec!["train", "search"]).unwrap(),
             "reads `checkpoint` from `sim`, but `sim`, a `simulate` stage, does not write it (kinds that do: `train`, `search`)"

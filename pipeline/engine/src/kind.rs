@@ -119,7 +119,7 @@ impl<K: StageKind> DynStage for Erased<K> {
             .unwrap_or_default();
         Contract {
             reads,
-            writes: K::WRITES.to_vec(),
+            writes: K::WRITES,
         }
     }
     fn writes(&self) -> &'static [&'static str] {

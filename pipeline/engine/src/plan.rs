@@ -146,14 +146,14 @@ impl Plan {
                 .map(|i| (i.clone(), planned[i].fingerprint.clone()))
                 .collect();
             let contract = kind.contract(&params);
-            let inputs: BTreeMap<String, Contract> = stage
+            let inputs: BTreeMap<&str, &Contract> = stage
                 .inputs
                 .iter()
-                .map(|i| (i.clone(), planned[i].contract.clone()))
+                .map(|i| (i.as_str(), &planned[i].contract))
                 .collect();
-            let others: BTreeMap<String, (Contract, &'static str)> = planned
+            let others: BTreeMap<&str, (&Contract, &'static str)> = planned
                 .iter()
-                .map(|(n, p)| (n.clone(), (p.contract.clone(), p.kind.kind())))
+                .map(|(n, p)| (n.as_str(), (&p.contract, p.kind.kind())))
                 .collect();
             if let Some(msg) =
                 crate::contract::unmet(&contract, &inputs, &others, |t| registry.kinds_writing(t))

@@ -49,8 +49,6 @@ pub struct MapTargets {
     pub geometry: Tensor,
     /// Loss weight of each cell's geometry, in [0, 1]: 0 far from every success.
     pub geometry_mask: Tensor,
-    /// Cells holding a successful rectangle's centre, in the batch.
-    pub positives: usize,
     /// Sum of `geometry_mask`.
     pub geometry_weight_sum: f64,
 }
@@ -71,8 +69,8 @@ fn cell(x: f64, y: f64, side: usize) -> Option<(usize, usize)> {
 }
 
 /// One image's target planes: quality, weight (side²), geometry (4 · side²), geometry weight
-/// (side²), and the number of cells holding a success.
-fn image_targets(rects: &[(GraspRect, bool)], size: u32) -> ([Vec<f32>; 4], usize) {
+/// (side²).
+fn image_targets(rects: &[(GraspRect, bool)], size: u32) -> [Vec<f32>; 4] {
     let side = map_side(size);
     let n = side * side;
     let s = f64::from(size);
@@ -118,7 +116,6 @@ fn image_targets(rects: &[(GraspRect, bool)], size: u32) -> ([Vec<f32>; 4], usiz
             }
         }
     }
-    let positives = q.iter().filter(|&&v| v > 0.0).count();
     let mut mask = vec![0f32; n];
     let mut g = vec![0f32; 4 * n];
     for k in 0..n {
@@ -129,7 +126,7 @@ fn image_targets(rects: &[(GraspRect, bool)], size: u32) -> ([Vec<f32>; 4], usiz
             }
         }
     }
-    ([q, w, g, mask], positives)
+    [q, w, g, mask]
 }
 
 /// The targets of a batch of images (each with every labelled rectangle in input pixels and
@@ -146,11 +143,9 @@ pub fn targets(
     let mut w = Vec::with_capacity(n_img * plane);
     let mut m = Vec::with_capacity(n_img * plane);
     let mut g = vec![0f32; 4 * n_img * plane];
-    let mut positives = 0;
     let mut geometry_weight_sum = 0.0;
     for (b, rects) in images.iter().enumerate() {
-        let ([iq, iw, ig, im], p) = image_targets(rects, size);
-        positives += p;
+        let [iq, iw, ig, im] = image_targets(rects, size);
         geometry_weight_sum += im.iter().map(|&v| f64::from(v)).sum::<f64>();
         q.extend(iq);
         w.extend(iw);
@@ -165,7 +160,6 @@ pub fn targets(
         quality_weight: Tensor::from_vec(w, (n_img, side, side), device)?,
         geometry: Tensor::from_vec(g, (4, n_img, side, side), device)?,
         geometry_mask: Tensor::from_vec(m, (n_img, side, side), device)?,
-        positives,
         geometry_weight_sum,
     })
 }
@@ -230,6 +224,12 @@ pub fn decode(out: &Tensor, size: u32) -> candle_core::Result<Vec<(GraspRect, f6
 mod tests {
     use super::*;
 
+    /// Cells holding a successful rectangle's centre.
+    fn success_cells(t: &MapTargets) -> usize {
+        let q = t.quality.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        q.iter().filter(|&&v| v > 0.0).count()
+    }
+
     #[test]
     fn targets_mark_successes_failures_and_background() {
         let s = 32u32;
@@ -245,7 +245,7 @@ mod tests {
             &Device::Cpu,
         )
         .unwrap();
-        assert_eq!(t.positives, 2);
+        assert_eq!(success_cells(&t), 2);
         let q = t.quality.to_vec3::<f32>().unwrap();
         let w = t.quality_weight.to_vec3::<f32>().unwrap();
         // (5, 9) → cell (1, 2); (20, 20) and (21, 22) → cell (5, 5).
@@ -281,7 +281,7 @@ mod tests {
         let a = GraspRect::new(10.0, 10.0, 8.0, 4.0, 0.0);
         let b = GraspRect::new(18.0, 10.0, 16.0, 4.0, 0.0);
         let t = targets(&[vec![(a, true), (b, true)]], s, &Device::Cpu).unwrap();
-        assert_eq!(t.positives, 2);
+        assert_eq!(success_cells(&t), 2);
         let m = t.geometry_mask.to_vec3::<f32>().unwrap();
         let g = t
             .geometry
