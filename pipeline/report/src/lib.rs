@@ -4,11 +4,20 @@
 //! - [`plot`]: figures as plain data (heatmap, violin with share bars, learning curves, bar
 //!   charts and histograms, image grids with grasp overlays), each drawn to PNG and SVG;
 //! - [`ReportStage`] (`kind: report`): runs the query files of `sql/` (see
-//!   `grasp_eval::queries`) with DataFusion over its inputs' tables and writes
-//!   `report/index.html` with every figure, the SQL that made it in a collapsed `<details>`,
-//!   and `report/figures.json` (the list of figures).
+//!   `grasp_eval::queries`) and `sql/report/` (see [`queries`]) with DataFusion over its inputs'
+//!   tables and writes `report/index.html` with every figure, the SQL that made it in a
+//!   collapsed `<details>`, and `report/figures.json` (the list of figures).
 //!
-//! - [`stats`]: the Wilson score interval of the closed-loop success rates.
+//! The stage's modules, one per job:
+//!
+//! - `stage`: [`ReportParams`], [`ReportStage`] and its run, which calls the sections in order;
+//! - `report`: the report under construction (SQL session, tables, figures) and its chart,
+//!   image-grid and page writers ([`FigureEntry`]);
+//! - [`queries`]: the report's own query files, `sql/report/*.sql`, and the filters around them;
+//! - `sections`: one module per section or part of one (dataset card, samples, learning
+//!   curves, accuracy heatmaps, violins, breakdowns, prediction overlays, closed loop, search);
+//! - [`frame`]: query results as columns; [`html`]: the page; [`stats`]: the Wilson score
+//!   interval of the closed-loop success rates.
 //!
 //! Text is drawn with the embedded `DejaVu Sans` font ([`font`]).
 
@@ -16,7 +25,12 @@ pub mod font;
 pub mod frame;
 pub mod html;
 pub mod plot;
+pub mod queries;
+mod report;
+mod sections;
 mod stage;
 pub mod stats;
 
-pub use stage::{FigureEntry, ReportParams, ReportStage, sample_scenes_sql};
+pub use queries::sample_scenes_sql;
+pub use report::FigureEntry;
+pub use stage::{ReportParams, ReportStage};
