@@ -3,14 +3,19 @@
 
 Usage: read_tables.py FOLDER, where FOLDER holds the table folders `scenes/` and `grasps/`
 (Parquet part files written by grasp-io). Used by tests/tests/interop_python.rs, which checks the
-summary against what it wrote. Needs: python3 -m pip install pyarrow polars numpy
+summary against what it wrote. Also opens `scenes` with Hugging Face `datasets`
+(`load_dataset("parquet", ...)`, offline) and reports the features it sees: `rgb` and `mask` must
+come out as `Image` features, decoded to PIL images, without a cast.
+Needs: python3 -m pip install pyarrow polars numpy datasets pillow
 
-Exit status 3 (and a message on stderr) when pyarrow, polars or numpy cannot be imported.
+Exit status 3 (and a message on stderr) when a module cannot be imported.
 """
 
 import json
+import os
 import struct
 import sys
+import tempfile
 from pathlib import Path
 
 MISSING_MODULES = 3
@@ -21,8 +26,15 @@ try:
     import pyarrow as pa
     import pyarrow.dataset as ds
     import pyarrow.parquet as pq
+
+    os.environ.setdefault("HF_DATASETS_OFFLINE", "1")
+    os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    import datasets
 except ImportError as e:
-    print(f"read_tables.py: {e} (python3 -m pip install pyarrow polars numpy)", file=sys.stderr)
+    print(
+        f"read_tables.py: {e} (python3 -m pip install pyarrow polars numpy datasets pillow)",
+        file=sys.stderr,
+    )
     sys.exit(MISSING_MODULES)
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -136,6 +148,29 @@ def read_table(folder, summarize):
     }
 
 
+def hf_datasets(folder):
+    """`scenes` through Hugging Face datasets: the feature type of every column, and the first
+    row's images as decoded (mode and size)."""
+    files = sorted(str(p) for p in folder.glob("*.parquet") if not p.name.startswith("."))
+    with tempfile.TemporaryDirectory() as cache:
+        d = datasets.load_dataset("parquet", data_files=files, split="train", cache_dir=cache)
+        features = {name: type(f).__name__ for name, f in d.features.items()}
+        first = d[0]
+
+        def image(value):
+            if value is None:
+                return None
+            return {"class": type(value).__name__, "mode": value.mode, "size": list(value.size)}
+
+        return {
+            "version": datasets.__version__,
+            "rows": d.num_rows,
+            "features": features,
+            "first_rgb": image(first["rgb"]),
+            "first_mask": image(first["mask"]),
+        }
+
+
 def main(argv):
     if len(argv) != 2:
         print(__doc__, file=sys.stderr)
@@ -145,6 +180,7 @@ def main(argv):
         "versions": {"pyarrow": pa.__version__, "polars": pl.__version__, "numpy": np.__version__},
         "scenes": read_table(root / "scenes", scene_summary),
         "grasps": read_table(root / "grasps", grasp_summary),
+        "datasets": hf_datasets(root / "scenes"),
     }
     json.dump(summary, sys.stdout, indent=1)
     print()

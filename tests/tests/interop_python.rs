@@ -1,7 +1,9 @@
 //! Our tables open in Python: writes `scenes` and `grasps` with grasp-io, reads them back with
-//! pyarrow and polars (`tests/interop/read_tables.py`) and checks the script's JSON summary.
+//! pyarrow, polars and Hugging Face `datasets` (`tests/interop/read_tables.py`) and checks the
+//! script's JSON summary.
 //!
-//! Python: `$GRASP_PYTHON`, else `python3`, with `python3 -m pip install pyarrow polars numpy`.
+//! Python: `$GRASP_PYTHON`, else `python3`, with
+//! `python3 -m pip install pyarrow polars numpy datasets pillow`.
 //! Without those modules the test prints a notice and passes, except under CI (`$CI` set), where
 //! it fails.
 
@@ -171,7 +173,7 @@ fn expected_grasp(g: &GraspRecord) -> Value {
 /// Runs the script; `None` when Python or its modules are missing and that is allowed here.
 fn run_script(folder: &Path) -> Option<Value> {
     let python = python();
-    let install = "python3 -m pip install pyarrow polars numpy";
+    let install = "python3 -m pip install pyarrow polars numpy datasets pillow";
     let missing = |why: String| -> Option<Value> {
         assert!(
             std::env::var_os("CI").is_none(),
@@ -305,4 +307,19 @@ fn pyarrow_and_polars_read_our_tables() {
         pl_types["rgb"]
     );
     assert_eq!(pl_types["depth_m"], "Binary");
+
+    // Hugging Face `datasets` opens the images as `Image` features (the schema's `huggingface`
+    // metadata), decoded to PIL images, with no cast; the other columns as plain values.
+    let hf = &summary["datasets"];
+    assert_eq!(hf["rows"], 3, "{hf:#}");
+    assert_eq!(hf["features"]["rgb"], "Image", "{hf:#}");
+    assert_eq!(hf["features"]["mask"], "Image", "{hf:#}");
+    assert_eq!(hf["features"]["scene_id"], "Value", "{hf:#}");
+    let (w, h) = (scenes[0].record.width_px, scenes[0].record.height_px);
+    assert_eq!(
+        hf["first_rgb"],
+        json!({"class": "PngImageFile", "mode": "RGB", "size": [w, h]}),
+        "{hf:#}"
+    );
+    assert_eq!(hf["first_mask"]["mode"], "L", "{hf:#}");
 }

@@ -160,7 +160,10 @@ fn boxed(e: AugmentError) -> StageError {
 impl StageKind for Augment {
     type Params = AugmentParams;
     const KIND: &'static str = "augment";
-    const WRITES: &'static [&'static str] = &[Table::Scenes.name(), Table::Grasps.name()];
+    const WRITES: &'static [grasp_engine::Output] = &[
+        grasp_engine::Output::Table(grasp_schema::SCENES),
+        grasp_engine::Output::Table(grasp_schema::GRASPS),
+    ];
 
     fn reads(&self, _params: &Self::Params) -> grasp_engine::Reads {
         grasp_engine::Reads::new()

@@ -202,7 +202,10 @@ struct SourceParams {
 impl StageKind for SceneSource {
     type Params = SourceParams;
     const KIND: &'static str = "scene_source";
-    const WRITES: &'static [&'static str] = &[Table::Scenes.name(), Table::Grasps.name()];
+    const WRITES: &'static [grasp_engine::Output] = &[
+        grasp_engine::Output::Table(grasp_schema::SCENES),
+        grasp_engine::Output::Table(grasp_schema::GRASPS),
+    ];
     fn reads(&self, _: &Self::Params) -> grasp_engine::Reads {
         grasp_engine::Reads::new()
     }

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
 use grasp_io::{IoError, Manifest, TableWriter, WriteOptions};
-use grasp_schema::Table;
+use grasp_schema::{Table, TableDef};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 
 /// Shard `index` of `count` (0-based index).
@@ -90,6 +90,8 @@ pub struct StageContext {
     pub inputs: Vec<InputOutput>,
     /// The stage's fingerprint (seeds may be derived from it).
     pub fingerprint: String,
+    /// Every table of the registry, by name: what the inputs' table folders hold.
+    pub tables: Vec<TableDef>,
     pub(crate) log: Mutex<std::fs::File>,
     pub(crate) progress: MultiProgress,
 }
@@ -127,13 +129,15 @@ impl StageContext {
         self.inputs.iter().find(|i| i.stage == stage)
     }
 
-    /// A writer for one of the stage's output tables.
-    pub fn writer(&self, table: Table) -> Result<TableWriter, IoError> {
+    /// A writer for one of the stage's output tables (a core table or a stage table); a shard
+    /// writes its parts under a shard prefix, so the merged parts never collide.
+    pub fn writer(&self, table: impl Into<TableDef>) -> Result<TableWriter, IoError> {
+        let table: TableDef = table.into();
         let options = WriteOptions {
             part_prefix: self.shard.map(|s| s.part_prefix()).unwrap_or_default(),
             ..WriteOptions::default()
         };
-        TableWriter::create(self.out_dir.join(table.name()), table, options)
+        TableWriter::create(self.out_dir.join(table.name), table, options)
     }
 
     /// A path for another output file (a checkpoint, a plot), relative to the output folder;

@@ -7,6 +7,40 @@
 
 use std::collections::BTreeMap;
 
+use grasp_schema::TableDef;
+
+/// One thing a kind writes: a table, with its definition, or an artifact (a checkpoint, the
+/// report, a scene recipe) by name.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Output {
+    Table(TableDef),
+    Artifact(&'static str),
+}
+
+impl Output {
+    /// The table's or artifact's name: its folder or file in the stage output.
+    pub const fn name(&self) -> &'static str {
+        match self {
+            Output::Table(t) => t.name,
+            Output::Artifact(a) => a,
+        }
+    }
+
+    /// The table's definition, for a table.
+    pub const fn table(&self) -> Option<TableDef> {
+        match self {
+            Output::Table(t) => Some(*t),
+            Output::Artifact(_) => None,
+        }
+    }
+}
+
+impl From<TableDef> for Output {
+    fn from(t: TableDef) -> Output {
+        Output::Table(t)
+    }
+}
+
 /// One thing a stage reads from its inputs, by name.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Read {
@@ -66,13 +100,21 @@ impl Reads {
 pub struct Contract {
     pub reads: Vec<Read>,
     /// Everything its kind can write ([`StageKind::WRITES`](crate::StageKind::WRITES)).
-    pub writes: &'static [&'static str],
+    pub writes: &'static [Output],
 }
 
 impl Contract {
     /// Whether the stage writes `name`.
     pub fn provides(&self, name: &str) -> bool {
-        self.writes.contains(&name)
+        self.writes.iter().any(|o| o.name() == name)
+    }
+
+    /// The table `name`, if the stage writes it as a table.
+    pub fn table(&self, name: &str) -> Option<TableDef> {
+        self.writes
+            .iter()
+            .filter_map(Output::table)
+            .find(|t| t.name == name)
     }
 }
 
@@ -153,7 +195,7 @@ mod tests {
 
     #[test]
     fn an_unmet_read_names_the_table_the_inputs_and_the_providers() {
-        let contract = |reads: Reads, writes: &'static [&'static str]| Contract {
+        let contract = |reads: Reads, writes: &'static [Output]| Contract {
             reads: reads.0,
             writes,
         };
@@ -162,10 +204,13 @@ mod tests {
                 .required("scenes")
                 .required("splits")
                 .optional("checkpoint"),
-            &["metrics"],
+            &[Output::Table(grasp_schema::METRICS)],
         );
-        let sim = contract(Reads::new(), &["scenes"]);
-        let split = contract(Reads::new().required("scenes"), &["splits"]);
+        let sim = contract(Reads::new(), &[Output::Table(grasp_schema::SCENES)]);
+        let split = contract(
+            Reads::new().required("scenes"),
+            &[Output::Table(grasp_schema::SPLITS)],
+        );
         let inputs = BTreeMap::from([("sim", &sim)]);
         let others = BTreeMap::from([
             ("sim", (&sim, "simulate")),
@@ -192,7 +237,7 @@ mod tests {
         );
         let init = contract(
             Reads::new().required_from("checkpoint", "sim"),
-            &["metrics"],
+            &[Output::Table(grasp_schema::METRICS)],
         );
         let inputs = BTreeMap::from([("sim", &sim)]);
         assert_eq!(

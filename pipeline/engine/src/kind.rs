@@ -7,7 +7,9 @@ use std::sync::Arc;
 use serde::{Serialize, de::DeserializeOwned};
 use serde_json::Value;
 
-use crate::contract::{Contract, Reads};
+use grasp_schema::{Table, TableDef};
+
+use crate::contract::{Contract, Output, Reads};
 use crate::{StageContext, StageError};
 
 /// A kind of stage (`simulate`, `ingest`, `train`, …).
@@ -24,8 +26,9 @@ pub trait StageKind: Send + Sync + 'static {
     const VERSION: u32 = 1;
 
     /// Every table and artifact this kind can write: what downstream stages may read from
-    /// it. A stage that commits anything else fails.
-    const WRITES: &'static [&'static str];
+    /// it. A stage that commits anything else fails. The tables listed here are the ones the
+    /// [`Registry`] knows: registering the kind registers them.
+    const WRITES: &'static [Output];
 
     /// What a stage of this kind reads from its inputs, given its params: a pipeline whose
     /// inputs do not write a required one is refused at validation.
@@ -77,7 +80,7 @@ pub trait DynStage: Send + Sync {
     /// The contract of a stage with these (validated) params.
     fn contract(&self, params: &Value) -> Contract;
     /// [`StageKind::WRITES`].
-    fn writes(&self) -> &'static [&'static str];
+    fn writes(&self) -> &'static [Output];
     fn run(&self, params: &Value, ctx: &StageContext) -> Result<(), StageError>;
 }
 
@@ -122,7 +125,7 @@ impl<K: StageKind> DynStage for Erased<K> {
             writes: K::WRITES,
         }
     }
-    fn writes(&self) -> &'static [&'static str] {
+    fn writes(&self) -> &'static [Output] {
         K::WRITES
     }
     fn run(&self, params: &Value, ctx: &StageContext) -> Result<(), StageError> {
@@ -132,10 +135,26 @@ impl<K: StageKind> DynStage for Erased<K> {
     }
 }
 
-/// The stage kinds a binary offers.
-#[derive(Clone, Default)]
+/// The stage kinds a binary offers, and the tables they write: the one registry of tables.
+///
+/// The core tables of `grasp-schema` are always in it; every other table enters with the
+/// kind that lists it in its [`StageKind::WRITES`]. `grasp schema`, `grasp sql`, eval and the
+/// report iterate [`Registry::tables`] instead of lists of their own.
+#[derive(Clone)]
 pub struct Registry {
     kinds: BTreeMap<&'static str, Arc<dyn DynStage>>,
+    tables: BTreeMap<&'static str, TableDef>,
+    artifacts: BTreeMap<&'static str, &'static str>,
+}
+
+impl Default for Registry {
+    fn default() -> Registry {
+        Registry {
+            kinds: BTreeMap::new(),
+            tables: Table::ALL.iter().map(|t| (t.name(), t.def())).collect(),
+            artifacts: BTreeMap::new(),
+        }
+    }
 }
 
 impl std::fmt::Debug for Registry {
@@ -149,11 +168,61 @@ impl Registry {
         Registry::default()
     }
 
-    /// Adds a kind. Panics on a duplicate name (a programming error).
+    /// Adds a kind and the tables it writes. Panics on a duplicate kind, on two tables of one
+    /// name from different crates, and on a name that is a table of one kind and an artifact
+    /// of another (programming errors).
     pub fn register<K: StageKind>(&mut self, kind: K) -> &mut Self {
         let old = self.kinds.insert(K::KIND, Arc::new(Erased(kind)));
         assert!(old.is_none(), "stage kind `{}` registered twice", K::KIND);
+        for out in K::WRITES {
+            match *out {
+                Output::Table(t) => {
+                    let old = self.tables.entry(t.name).or_insert(t);
+                    assert!(
+                        old.owner == t.owner && old.doc == t.doc,
+                        "table `{}` defined twice ({} and {})",
+                        t.name,
+                        old.owner,
+                        t.owner
+                    );
+                    assert!(
+                        !self.artifacts.contains_key(t.name),
+                        "`{}` is a table of `{}` and an artifact of `{}`",
+                        t.name,
+                        K::KIND,
+                        self.artifacts[t.name]
+                    );
+                }
+                Output::Artifact(a) => {
+                    assert!(
+                        !self.tables.contains_key(a),
+                        "`{a}` is an artifact of `{}` and a table",
+                        K::KIND
+                    );
+                    self.artifacts.entry(a).or_insert(K::KIND);
+                }
+            }
+        }
         self
+    }
+
+    /// Every table: the core tables, then those of the registered kinds, by name.
+    pub fn tables(&self) -> Vec<TableDef> {
+        self.tables.values().copied().collect()
+    }
+
+    /// The tables outside the core schema (the stage crates' tables), by name.
+    pub fn stage_tables(&self) -> Vec<TableDef> {
+        self.tables
+            .values()
+            .filter(|t| Table::from_name(t.name).is_none())
+            .copied()
+            .collect()
+    }
+
+    /// The table `name`.
+    pub fn table(&self, name: &str) -> Option<TableDef> {
+        self.tables.get(name).copied()
     }
 
     pub fn get(&self, name: &str) -> Option<Arc<dyn DynStage>> {
@@ -172,7 +241,7 @@ impl Registry {
     pub fn kinds_writing(&self, name: &str) -> Vec<&'static str> {
         self.kinds
             .iter()
-            .filter(|(_, k)| k.writes().contains(&name))
+            .filter(|(_, k)| k.writes().iter().any(|o| o.name() == name))
             .map(|(n, _)| *n)
             .collect()
     }

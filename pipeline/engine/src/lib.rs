@@ -26,7 +26,7 @@ pub mod spec;
 pub mod status;
 
 pub use context::{InputOutput, Shard, StageContext};
-pub use contract::{Contract, Read, Reads};
+pub use contract::{Contract, Output, Read, Reads};
 pub use error::{EngineError, StageError};
 pub use kind::{DynStage, Registry, StageKind};
 pub use plan::{Plan, PlannedStage};

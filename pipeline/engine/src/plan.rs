@@ -49,6 +49,8 @@ pub struct Plan {
     pub parallel_stages: usize,
     /// Topological order; ties broken by name, so the order is deterministic.
     pub stages: Vec<PlannedStage>,
+    /// Every table the registry knows ([`Registry::tables`]).
+    pub tables: Vec<grasp_schema::TableDef>,
 }
 
 fn valid_name(name: &str) -> bool {
@@ -190,6 +192,7 @@ impl Plan {
             base_dir,
             parallel_stages: spec.parallel_stages.unwrap_or(2).max(1),
             stages,
+            tables: registry.tables(),
         })
     }
 

@@ -620,7 +620,14 @@ fn content_digest(dir: &Path) -> Result<String, IoError> {
     Ok(h.finalize().to_hex().to_string())
 }
 
-fn scan_output(dir: &Path) -> Result<(BTreeMap<String, u64>, Vec<String>), IoError> {
+/// Tables are the folders of Parquet parts named after a table the stage's kind writes
+/// (`contract`); everything else is a file.
+/// The tables (any registered table's folder with parts, with its row count) and the other
+/// files of a stage's output folder.
+fn scan_output(
+    dir: &Path,
+    tables_known: &[grasp_schema::TableDef],
+) -> Result<(BTreeMap<String, u64>, Vec<String>), IoError> {
     let mut tables = BTreeMap::new();
     let mut files = Vec::new();
     let Ok(entries) = fs::read_dir(dir) else {
@@ -631,7 +638,10 @@ fn scan_output(dir: &Path) -> Result<(BTreeMap<String, u64>, Vec<String>), IoErr
     for entry in entries {
         let path = entry.path();
         let name = entry.file_name().to_string_lossy().into_owned();
-        if path.is_dir() && Table::from_name(&name).is_some() && !list_parts(&path)?.is_empty() {
+        if path.is_dir()
+            && tables_known.iter().any(|t| t.name == name)
+            && !list_parts(&path)?.is_empty()
+        {
             tables.insert(name, row_count(&path)?);
         } else {
             collect_files(dir, &path, &mut files);
@@ -685,6 +695,7 @@ fn execute_inner(
         shard,
         inputs: inputs.to_vec(),
         fingerprint: stage.fingerprint.clone(),
+        tables: plan.tables.clone(),
         log: Mutex::new(log),
         progress: multi.clone(),
     };
@@ -707,7 +718,7 @@ fn execute_inner(
             fs::remove_dir_all(&done).map_err(io_err("removing", &done))?;
         }
         fs::rename(&staging, &done).map_err(io_err("renaming into place", &done))?;
-        let (rows, _) = scan_output(&done)?;
+        let (rows, _) = scan_output(&done, &plan.tables)?;
         return Ok((rows, true));
     }
 
@@ -752,14 +763,20 @@ fn execute_inner(
         let _ = fs::remove_dir_all(&staging);
         return Err(e);
     }
-    let (tables, files) = scan_output(&staging)?;
+    let (tables, files) = scan_output(&staging, &plan.tables)?;
     // Its contract: downstream validation trusted that the kind writes only what it declares.
     if let Some(t) = tables.keys().find(|t| !stage.contract.provides(t)) {
         let _ = fs::remove_dir_all(&staging);
         return Err(Box::new(crate::StageError::msg(format!(
             "wrote table `{t}`, which its kind `{}` does not declare (it writes: {})",
             stage.kind.kind(),
-            stage.contract.writes.join(", ")
+            stage
+                .contract
+                .writes
+                .iter()
+                .map(crate::Output::name)
+                .collect::<Vec<_>>()
+                .join(", ")
         ))));
     }
     // Commit: move the version into place, then atomically publish it by the manifest.

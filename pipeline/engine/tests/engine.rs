@@ -34,7 +34,8 @@ fn one() -> u32 {
 impl StageKind for Count {
     type Params = CountParams;
     const KIND: &'static str = "count";
-    const WRITES: &'static [&'static str] = &[Table::Splits.name()];
+    const WRITES: &'static [grasp_engine::Output] =
+        &[grasp_engine::Output::Table(grasp_schema::SPLITS)];
     fn reads(&self, _: &Self::Params) -> grasp_engine::Reads {
         grasp_engine::Reads::new()
     }
@@ -90,7 +91,8 @@ struct ConcatParams {
 impl StageKind for Concat {
     type Params = ConcatParams;
     const KIND: &'static str = "concat";
-    const WRITES: &'static [&'static str] = &[Table::Splits.name()];
+    const WRITES: &'static [grasp_engine::Output] =
+        &[grasp_engine::Output::Table(grasp_schema::SPLITS)];
     fn reads(&self, _: &Self::Params) -> grasp_engine::Reads {
         grasp_engine::Reads::new().required(Table::Splits.name())
     }
@@ -114,7 +116,8 @@ struct Fail;
 impl StageKind for Fail {
     type Params = ConcatParams;
     const KIND: &'static str = "fail";
-    const WRITES: &'static [&'static str] = &[Table::Splits.name()];
+    const WRITES: &'static [grasp_engine::Output] =
+        &[grasp_engine::Output::Table(grasp_schema::SPLITS)];
     fn reads(&self, _: &Self::Params) -> grasp_engine::Reads {
         grasp_engine::Reads::new()
     }
@@ -152,7 +155,8 @@ struct LinesParams {
 impl StageKind for Lines {
     type Params = LinesParams;
     const KIND: &'static str = "lines";
-    const WRITES: &'static [&'static str] = &[Table::Splits.name()];
+    const WRITES: &'static [grasp_engine::Output] =
+        &[grasp_engine::Output::Table(grasp_schema::SPLITS)];
     fn reads(&self, _: &Self::Params) -> grasp_engine::Reads {
         grasp_engine::Reads::new()
     }
@@ -197,7 +201,7 @@ struct Undeclared;
 impl StageKind for Undeclared {
     type Params = ConcatParams;
     const KIND: &'static str = "undeclared";
-    const WRITES: &'static [&'static str] = &[];
+    const WRITES: &'static [grasp_engine::Output] = &[];
     fn reads(&self, _: &Self::Params) -> grasp_engine::Reads {
         grasp_engine::Reads::new()
     }

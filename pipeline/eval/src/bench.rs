@@ -24,7 +24,7 @@ use datafusion::prelude::SessionContext;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::matches::matches_schema;
+use crate::matches::MATCHES;
 use crate::queries::{HEATMAP, T_ANG, T_IOU};
 
 /// Which table the heatmap query runs over.
@@ -216,7 +216,7 @@ impl Pairs {
             .map(|v| Some(f64::from(*v)))
             .collect();
         RecordBatch::try_new(
-            matches_schema(),
+            MATCHES.schema(),
             vec![
                 constant("bench"),
                 constant("full"),

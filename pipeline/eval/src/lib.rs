@@ -3,7 +3,7 @@
 //! - [`EvaluateStage`] (`kind: evaluate`) materialises the `matches` table: every prediction
 //!   against every ground-truth rectangle of its scene, with the exact and the raster IoU and
 //!   the angle difference, so the figures' SQL need not recompute geometry
-//!   ([`matches_schema`], [`MatchRecord`]).
+//!   ([`MATCHES`], [`MatchRecord`]).
 //! - [`queries`]: the query files of `sql/` (heatmap, violin statistics and density, learning
 //!   curves, breakdowns, dataset card), compiled in.
 //! - [`sql`]: a DataFusion session over a stage's inputs, every table by its bare name.
@@ -16,7 +16,5 @@ pub mod sql;
 mod stage;
 
 pub use bench::{HeatmapBench, Layout, bench_heatmap};
-pub use matches::{
-    MATCHES, MATCHES_DOC, MatchOptions, MatchRecord, compute_matches, ground_truth, matches_schema,
-};
+pub use matches::{MATCHES, MatchOptions, MatchRecord, compute_matches, ground_truth};
 pub use stage::{EvaluateParams, EvaluateStage};

@@ -1,68 +1,32 @@
 //! The `matches` table: one row per prediction × ground-truth rectangle of its scene.
 //!
-//! Defined here until it joins `grasp_schema::Table`; same conventions as the tables there
-//! (a `doc` entry in every field's metadata, the schema version and table name in the schema
-//! metadata).
+//! A stage table of this crate ([`MATCHES`]), registered through the `evaluate` kind that
+//! writes it; same conventions as every table (a `doc` entry in every field's metadata, the
+//! metadata stamped by [`TableDef::schema`]).
 
 use std::collections::HashMap;
-use std::sync::Arc;
 
-use arrow::datatypes::{DataType, Field, Schema};
+use arrow::datatypes::{DataType, Field};
 use arrow::record_batch::RecordBatch;
 use grasp_geom::{GraspRect, angle_diff_rad, iou_exact, iou_raster};
-use grasp_schema::{
-    GraspRecord, META_DOC, META_SCHEMA_VERSION, META_TABLE, PredictionRecord, SCHEMA_VERSION,
-};
+use grasp_schema::field as f;
+use grasp_schema::{GraspRecord, PredictionRecord, TableDef};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-/// The table's name: its folder in a stage output and its SQL name.
-pub const MATCHES: &str = "matches";
+/// The `matches` table, owned by this crate.
+pub const MATCHES: TableDef = TableDef::new(
+    "matches",
+    "One row per prediction and ground-truth rectangle of its scene: IoU (exact and raster) and \
+     angle difference; a prediction whose scene has no ground truth has one row with NULL \
+     ground-truth columns.",
+    env!("CARGO_PKG_NAME"),
+    matches_fields,
+);
 
-/// One sentence on what a row is.
-pub const MATCHES_DOC: &str = "One row per prediction and ground-truth rectangle of its scene: \
-     IoU (exact and raster) and angle difference; a prediction whose scene has no ground truth \
-     has one row with NULL ground-truth columns.";
-
-fn f(name: &str, data_type: DataType, nullable: bool, doc: &str) -> Field {
-    Field::new(name, data_type, nullable)
-        .with_metadata(HashMap::from([(META_DOC.to_owned(), doc.to_owned())]))
-}
-
-/// The Arrow schema of `matches`, with the schema version in its metadata.
-pub fn matches_schema() -> Arc<Schema> {
-    let fields = vec![
-        f(
-            "run_id",
-            DataType::Utf8,
-            false,
-            "Training run of the prediction.",
-        ),
-        f(
-            "phase",
-            DataType::Utf8,
-            false,
-            "Training phase of the prediction.",
-        ),
-        f(
-            "epoch",
-            DataType::UInt32,
-            false,
-            "Epoch of the checkpoint that predicted.",
-        ),
-        f(
-            "checkpoint",
-            DataType::Utf8,
-            false,
-            "Which checkpoint: first, middle, last or best.",
-        ),
-        f("subset", DataType::Utf8, false, "train, val or test."),
-        f(
-            "scene_id",
-            DataType::Utf8,
-            false,
-            "Scene that was predicted.",
-        ),
+fn matches_fields() -> Vec<Field> {
+    let mut v = grasp_schema::prediction_columns(&grasp_schema::PREDICTION_KEY);
+    v.extend([
         f(
             "grasp_index",
             DataType::UInt32,
@@ -87,12 +51,8 @@ pub fn matches_schema() -> Arc<Schema> {
             true,
             "Angle difference modulo 180°, degrees in [0, 90].",
         ),
-    ];
-    let metadata = HashMap::from([
-        (META_SCHEMA_VERSION.to_owned(), SCHEMA_VERSION.to_string()),
-        (META_TABLE.to_owned(), MATCHES.to_owned()),
     ]);
-    Arc::new(Schema::new_with_metadata(fields, metadata))
+    v
 }
 
 /// One row of `matches`.
@@ -110,9 +70,9 @@ pub struct MatchRecord {
     pub angle_diff_deg: Option<f64>,
 }
 
-/// Converts rows into a batch with [`matches_schema`].
+/// Converts rows into a batch with [`MATCHES`]'s schema.
 pub fn to_batch(rows: &[MatchRecord]) -> Result<RecordBatch, arrow::error::ArrowError> {
-    let schema = matches_schema();
+    let schema = MATCHES.schema();
     let batch = serde_arrow::to_record_batch(schema.fields(), &rows)
         .map_err(|e| arrow::error::ArrowError::ExternalError(Box::new(e)))?;
     RecordBatch::try_new(schema, batch.columns().to_vec())
@@ -120,7 +80,7 @@ pub fn to_batch(rows: &[MatchRecord]) -> Result<RecordBatch, arrow::error::Arrow
 
 /// Converts a `matches` batch back into rows (columns taken by name).
 pub fn from_batch(batch: &RecordBatch) -> Result<Vec<MatchRecord>, arrow::error::ArrowError> {
-    let schema = matches_schema();
+    let schema = MATCHES.schema();
     let columns = schema
         .fields()
         .iter()
@@ -311,8 +271,11 @@ mod tests {
             MatchOptions::default(),
         );
         let batch = to_batch(&m).unwrap();
-        assert_eq!(batch.schema(), matches_schema());
-        assert_eq!(batch.schema().metadata()[META_TABLE], MATCHES);
+        assert_eq!(batch.schema(), MATCHES.schema());
+        assert_eq!(
+            batch.schema().metadata()[grasp_schema::META_TABLE],
+            MATCHES.name
+        );
         assert_eq!(from_batch(&batch).unwrap(), m);
         // 40×20 shifted by 5 px along the opening axis: 35×20 / (2·800 − 700).
         assert!((m[0].iou.unwrap() - 700.0 / 900.0).abs() < 1e-12);

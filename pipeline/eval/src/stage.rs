@@ -1,17 +1,9 @@
 //! The `evaluate` stage kind.
 
 use std::collections::BTreeMap;
-use std::fs::File;
-use std::io::BufWriter;
 
 use grasp_engine::{StageContext, StageError, StageKind};
-use grasp_schema::{
-    GraspRecord, META_SCHEMA_VERSION, META_TABLE, PredictionRecord, SCHEMA_VERSION, Table,
-};
-use parquet::arrow::ArrowWriter;
-use parquet::basic::{Compression, ZstdLevel};
-use parquet::file::metadata::KeyValue;
-use parquet::file::properties::WriterProperties;
+use grasp_schema::{GraspRecord, PredictionRecord, Table};
 use serde::{Deserialize, Serialize};
 
 use crate::matches::{MATCHES, MatchOptions, compute_matches, ground_truth, to_batch};
@@ -54,7 +46,7 @@ const BATCH_ROWS: usize = 1 << 16;
 impl StageKind for EvaluateStage {
     type Params = EvaluateParams;
     const KIND: &'static str = "evaluate";
-    const WRITES: &'static [&'static str] = &[MATCHES];
+    const WRITES: &'static [grasp_engine::Output] = &[grasp_engine::Output::Table(MATCHES)];
 
     fn reads(&self, _params: &Self::Params) -> grasp_engine::Reads {
         grasp_engine::Reads::new()
@@ -107,24 +99,7 @@ impl StageKind for EvaluateStage {
             raster_iou: params.raster_iou,
             positives_only: params.positives_only,
         };
-        let path = ctx.out_path(format!("{MATCHES}/part-00000.parquet"))?;
-        let file = File::create(&path).map_err(grasp_io::IoError::io("creating", &path))?;
-        let props = WriterProperties::builder()
-            .set_compression(Compression::ZSTD(ZstdLevel::try_new(3).expect("level")))
-            .set_max_row_group_row_count(Some(BATCH_ROWS))
-            .set_key_value_metadata(Some(vec![
-                KeyValue::new(META_SCHEMA_VERSION.to_owned(), SCHEMA_VERSION.to_string()),
-                KeyValue::new(META_TABLE.to_owned(), MATCHES.to_owned()),
-            ]))
-            .set_created_by(format!("grasp {}", env!("CARGO_PKG_VERSION")))
-            .build();
-        let parquet_err = |e: parquet::errors::ParquetError| grasp_io::IoError::Parquet {
-            path: path.clone(),
-            source: e.into(),
-        };
-        let mut writer =
-            ArrowWriter::try_new(BufWriter::new(file), crate::matches_schema(), Some(props))
-                .map_err(parquet_err)?;
+        let mut writer = ctx.writer(MATCHES)?;
         let (mut rows, mut unmatched) = (0usize, 0usize);
         let bar = ctx.progress(predictions.len() as u64, "predictions");
         // Chunks of predictions bound the memory of the match rows (a Jacquard scene has
@@ -134,20 +109,16 @@ impl StageKind for EvaluateStage {
             unmatched += matches.iter().filter(|m| m.grasp_index.is_none()).count();
             for part in matches.chunks(BATCH_ROWS) {
                 let batch = to_batch(part).map_err(|e| grasp_io::IoError::Arrow {
-                    path: path.clone(),
+                    path: writer.dir().to_owned(),
                     source: e.into(),
                 })?;
-                writer.write(&batch).map_err(parquet_err)?;
+                writer.write(&batch)?;
             }
             rows += matches.len();
             bar.inc(chunk.len() as u64);
         }
         bar.finish_and_clear();
-        let file = writer.into_inner().map_err(parquet_err)?;
-        file.into_inner()
-            .map_err(|e| grasp_io::IoError::io("writing", &path)(e.into_error()))?
-            .sync_all()
-            .map_err(grasp_io::IoError::io("syncing", &path))?;
+        writer.finish()?;
         ctx.info(format!(
             "{} predictions, {} scenes with ground truth: {rows} matches ({unmatched} predictions without ground truth)",
             predictions.len(),

@@ -72,7 +72,8 @@ struct Labels;
 impl StageKind for Labels {
     type Params = NoParams;
     const KIND: &'static str = "labels";
-    const WRITES: &'static [&'static str] = &[Table::Grasps.name()];
+    const WRITES: &'static [grasp_engine::Output] =
+        &[grasp_engine::Output::Table(grasp_schema::GRASPS)];
     fn reads(&self, _: &Self::Params) -> grasp_engine::Reads {
         grasp_engine::Reads::new()
     }
@@ -91,7 +92,8 @@ struct Model;
 impl StageKind for Model {
     type Params = NoParams;
     const KIND: &'static str = "model";
-    const WRITES: &'static [&'static str] = &[Table::Predictions.name()];
+    const WRITES: &'static [grasp_engine::Output] =
+        &[grasp_engine::Output::Table(grasp_schema::PREDICTIONS)];
     fn reads(&self, _: &Self::Params) -> grasp_engine::Reads {
         grasp_engine::Reads::new()
     }
@@ -136,12 +138,9 @@ fn read_matches(plan: &Plan) -> Vec<MatchRecord> {
         .workspace
         .output_dir("evaluate")
         .join(&m.version)
-        .join(MATCHES);
-    assert!(
-        m.files.iter().any(|f| f.starts_with("matches/")),
-        "{:?}",
-        m.files
-    );
+        .join(MATCHES.name);
+    // A table like every other: the manifest lists it, with its rows.
+    assert!(m.tables.contains_key(MATCHES.name), "{:?}", m.tables);
     let mut rows = Vec::new();
     for part in grasp_io::list_parts(&dir).unwrap() {
         let file = std::fs::File::open(part).unwrap();
@@ -197,8 +196,10 @@ fn evaluate_writes_every_prediction_against_every_positive() {
     };
     let rt = tokio::runtime::Runtime::new().unwrap();
     let batches = rt.block_on(async {
-        let (ctx, tables) = grasp_eval::sql::session_for_inputs(&[input]).await.unwrap();
-        assert!(tables.contains(MATCHES));
+        let (ctx, tables) = grasp_eval::sql::session_for_inputs(&[input], &[grasp_schema::PREDICTIONS, MATCHES])
+            .await
+            .unwrap();
+        assert!(tables.contains(MATCHES.name));
         let sql = format!(
             "SELECT checkpoint, n_images, n_no_positive, n_correct FROM ({}) WHERE t_iou = 0.25 AND t_ang = 30 ORDER BY checkpoint",
             grasp_eval::queries::HEATMAP.sql

@@ -55,7 +55,10 @@ pub struct IngestStage;
 impl StageKind for IngestStage {
     type Params = IngestParams;
     const KIND: &'static str = "ingest";
-    const WRITES: &'static [&'static str] = &[Table::Scenes.name(), Table::Grasps.name()];
+    const WRITES: &'static [grasp_engine::Output] = &[
+        grasp_engine::Output::Table(grasp_schema::SCENES),
+        grasp_engine::Output::Table(grasp_schema::GRASPS),
+    ];
 
     fn reads(&self, _params: &Self::Params) -> grasp_engine::Reads {
         grasp_engine::Reads::new()
@@ -164,7 +167,8 @@ pub struct SplitStage;
 impl StageKind for SplitStage {
     type Params = SplitParams;
     const KIND: &'static str = "split";
-    const WRITES: &'static [&'static str] = &[Table::Splits.name()];
+    const WRITES: &'static [grasp_engine::Output] =
+        &[grasp_engine::Output::Table(grasp_schema::SPLITS)];
 
     fn reads(&self, _params: &Self::Params) -> grasp_engine::Reads {
         grasp_engine::Reads::new().required(Table::Scenes.name())

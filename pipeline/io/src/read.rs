@@ -4,7 +4,7 @@ use std::fs::{self, File};
 use std::path::{Path, PathBuf};
 
 use arrow::record_batch::RecordBatch;
-use grasp_schema::{Record, Table};
+use grasp_schema::{Record, TableDef};
 use parquet::arrow::arrow_reader::{ParquetRecordBatchReader, ParquetRecordBatchReaderBuilder};
 
 use crate::IoError;
@@ -33,7 +33,7 @@ pub fn list_parts(dir: &Path) -> Result<Vec<PathBuf>, IoError> {
 
 fn open_part(
     path: &Path,
-    table: Table,
+    table: TableDef,
     batch_size: usize,
     columns: Option<&[String]>,
 ) -> Result<ParquetRecordBatchReader, IoError> {
@@ -56,7 +56,7 @@ fn open_part(
         return Err(IoError::Schema {
             path: path.to_owned(),
             source: grasp_schema::SchemaError::Version {
-                table: table.name(),
+                table: table.name,
                 found: v.value.clone().unwrap_or_default(),
             },
         });
@@ -82,7 +82,7 @@ fn open_part(
 
 /// Streams the batches of a table folder, part after part, validating each part's schema.
 pub struct TableReader {
-    table: Table,
+    table: TableDef,
     batch_size: usize,
     parts: std::vec::IntoIter<PathBuf>,
     current: Option<(PathBuf, ParquetRecordBatchReader)>,
@@ -99,7 +99,12 @@ impl std::fmt::Debug for TableReader {
 
 impl TableReader {
     /// Opens a table folder. `batch_size` rows per batch (image tables: keep it small).
-    pub fn open(dir: &Path, table: Table, batch_size: usize) -> Result<Self, IoError> {
+    pub fn open(
+        dir: &Path,
+        table: impl Into<TableDef>,
+        batch_size: usize,
+    ) -> Result<Self, IoError> {
+        let table: TableDef = table.into();
         Ok(TableReader {
             table,
             batch_size: batch_size.max(1),
@@ -113,7 +118,7 @@ impl TableReader {
     /// whole). Batches then hold just those columns, in file order.
     pub fn open_columns(
         dir: &Path,
-        table: Table,
+        table: impl Into<TableDef>,
         batch_size: usize,
         columns: &[&str],
     ) -> Result<Self, IoError> {
@@ -158,7 +163,7 @@ impl Iterator for TableReader {
 }
 
 /// Reads a whole table folder into memory.
-pub fn read_batches(dir: &Path, table: Table) -> Result<Vec<RecordBatch>, IoError> {
+pub fn read_batches(dir: &Path, table: impl Into<TableDef>) -> Result<Vec<RecordBatch>, IoError> {
     TableReader::open(dir, table, 8192)?.collect()
 }
 

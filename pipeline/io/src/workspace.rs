@@ -157,8 +157,8 @@ impl Workspace {
         Ok(out)
     }
 
-    /// Every committed table: (output, table name, folder), the core tables of the manifest
-    /// and the stage tables among its files.
+    /// Every committed table: (output, table name, folder), as the manifests list them (the
+    /// core tables and the stage tables alike).
     pub fn committed_tables(&self) -> Result<Vec<(String, String, PathBuf)>, IoError> {
         let mut out = Vec::new();
         for (name, m) in self.outputs()? {
@@ -168,23 +168,6 @@ impl Workspace {
                     table.clone(),
                     self.table_dir(&name, &m, table),
                 ));
-            }
-            // Stage tables (`objects`, `matches`, `executions`, `trials`): top-level folders of
-            // Parquet parts that the manifest lists among its files.
-            let mut stage_tables = std::collections::BTreeSet::new();
-            for f in &m.files {
-                if let Some((dir, file)) = f.split_once('/')
-                    && !file.contains('/')
-                    && file.starts_with("part-")
-                    && file.ends_with(".parquet")
-                    && !m.tables.contains_key(dir)
-                {
-                    stage_tables.insert(dir.to_owned());
-                }
-            }
-            for table in stage_tables {
-                let dir = self.output_dir(&name).join(&m.version).join(&table);
-                out.push((name.clone(), table, dir));
             }
         }
         Ok(out)

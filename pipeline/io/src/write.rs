@@ -5,7 +5,7 @@ use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
 use arrow::record_batch::RecordBatch;
-use grasp_schema::{META_SCHEMA_VERSION, META_TABLE, Record, SCHEMA_VERSION, Table};
+use grasp_schema::{Record, TableDef};
 use parquet::arrow::ArrowWriter;
 use parquet::basic::{Compression, ZstdLevel};
 use parquet::file::metadata::KeyValue;
@@ -56,7 +56,8 @@ struct OpenPart {
 /// Writes one table as a folder of Parquet part files, streaming, with atomic part commits.
 pub struct TableWriter {
     dir: PathBuf,
-    table: Table,
+    table: TableDef,
+    schema: arrow::datatypes::SchemaRef,
     options: WriteOptions,
     props: WriterProperties,
     open: Option<OpenPart>,
@@ -74,13 +75,24 @@ impl std::fmt::Debug for TableWriter {
 }
 
 impl TableWriter {
-    /// Starts writing `table` into folder `dir` (created if missing).
+    /// Starts writing `table` (a core table or a stage table) into folder `dir` (created if
+    /// missing).
     pub fn create(
         dir: impl Into<PathBuf>,
-        table: Table,
+        table: impl Into<TableDef>,
         options: WriteOptions,
     ) -> Result<Self, IoError> {
         let dir = dir.into();
+        let table: TableDef = table.into();
+        let schema = table.schema();
+        // The schema's metadata (version, table, `datasets` features) also goes into the file's
+        // own key-value metadata, where engines that ignore `ARROW:schema` find it.
+        let mut key_values: Vec<KeyValue> = schema
+            .metadata()
+            .iter()
+            .map(|(k, v)| KeyValue::new(k.clone(), v.clone()))
+            .collect();
+        key_values.sort_by(|a, b| a.key.cmp(&b.key));
         fs::create_dir_all(&dir).map_err(IoError::io("creating folder", &dir))?;
         let level = ZstdLevel::try_new(options.zstd_level).map_err(|source| IoError::Parquet {
             path: dir.clone(),
@@ -90,15 +102,13 @@ impl TableWriter {
             .set_compression(Compression::ZSTD(level))
             .set_max_row_group_bytes(Some(options.row_group_bytes))
             .set_max_row_group_row_count(Some(1 << 20))
-            .set_key_value_metadata(Some(vec![
-                KeyValue::new(META_SCHEMA_VERSION.to_owned(), SCHEMA_VERSION.to_string()),
-                KeyValue::new(META_TABLE.to_owned(), table.name().to_owned()),
-            ]))
+            .set_key_value_metadata(Some(key_values))
             .set_created_by(format!("grasp {}", env!("CARGO_PKG_VERSION")))
             .build();
         Ok(TableWriter {
             dir,
             table,
+            schema,
             options,
             props,
             open: None,
@@ -146,11 +156,24 @@ impl TableWriter {
 
     /// Appends records.
     pub fn write_records<R: Record>(&mut self, rows: &[R]) -> Result<(), IoError> {
-        assert_eq!(R::TABLE, self.table, "records of another table");
+        assert_eq!(R::TABLE.def(), self.table, "records of another table");
         let batch = grasp_schema::to_batch(rows).map_err(|source| IoError::Schema {
             path: self.dir.clone(),
             source,
         })?;
+        self.write(&batch)
+    }
+
+    /// Appends serde rows of a stage table (`objects`, `executions`, …), converted against the
+    /// table's schema.
+    pub fn write_rows<R: serde::Serialize>(&mut self, rows: &[R]) -> Result<(), IoError> {
+        let batch =
+            crate::stage_table::rows_to_batch(self.schema.clone(), rows).map_err(|source| {
+                IoError::Arrow {
+                    path: self.dir.clone(),
+                    source: Foreign(source),
+                }
+            })?;
         self.write(&batch)
     }
 
@@ -174,7 +197,7 @@ impl TableWriter {
         let file = File::create(&tmp).map_err(IoError::io("creating", &tmp))?;
         let writer = ArrowWriter::try_new(
             BufWriter::new(file),
-            self.table.schema(),
+            self.schema.clone(),
             Some(self.props.clone()),
         )
         .map_err(|source| IoError::Parquet {

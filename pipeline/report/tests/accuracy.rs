@@ -213,7 +213,10 @@ const SIZE: u32 = 64;
 impl StageKind for Synth {
     type Params = SynthParams;
     const KIND: &'static str = "synth";
-    const WRITES: &'static [&'static str] = &[Table::Scenes.name(), Table::Grasps.name()];
+    const WRITES: &'static [grasp_engine::Output] = &[
+        grasp_engine::Output::Table(grasp_schema::SCENES),
+        grasp_engine::Output::Table(grasp_schema::GRASPS),
+    ];
     fn reads(&self, _: &Self::Params) -> grasp_engine::Reads {
         grasp_engine::Reads::new()
     }
@@ -303,7 +306,7 @@ async fn session(plan: &Plan, stages: &[&str]) -> SessionContext {
             }
         })
         .collect();
-    grasp_eval::sql::session_for_inputs(&inputs)
+    grasp_eval::sql::session_for_inputs(&inputs, &tables())
         .await
         .unwrap()
         .0
@@ -428,4 +431,13 @@ fn the_train_stage_and_the_sql_report_the_same_accuracy() {
         (old - acc2.unwrap()).abs() > 0.01,
         "old {old}, trainer {acc2:?}"
     );
+}
+
+/// The tables a report's session registers: the core tables and evaluate's `matches`.
+fn tables() -> Vec<grasp_schema::TableDef> {
+    grasp_schema::Table::ALL
+        .into_iter()
+        .map(grasp_schema::Table::def)
+        .chain([grasp_eval::MATCHES])
+        .collect()
 }

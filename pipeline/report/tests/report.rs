@@ -40,7 +40,10 @@ struct FakeTrain;
 impl StageKind for FakeTrain {
     type Params = FakeTrainParams;
     const KIND: &'static str = "fake_train";
-    const WRITES: &'static [&'static str] = &[Table::Predictions.name(), Table::Metrics.name()];
+    const WRITES: &'static [grasp_engine::Output] = &[
+        grasp_engine::Output::Table(grasp_schema::PREDICTIONS),
+        grasp_engine::Output::Table(grasp_schema::METRICS),
+    ];
     fn reads(&self, _: &Self::Params) -> grasp_engine::Reads {
         grasp_engine::Reads::new()
     }
@@ -158,7 +161,8 @@ struct FakeExecute;
 impl StageKind for FakeExecute {
     type Params = FakeTrainParams;
     const KIND: &'static str = "fake_execute";
-    const WRITES: &'static [&'static str] = &["executions"];
+    const WRITES: &'static [grasp_engine::Output] =
+        &[grasp_engine::Output::Table(grasp_trials::EXECUTIONS)];
     fn reads(&self, _: &Self::Params) -> grasp_engine::Reads {
         grasp_engine::Reads::new()
     }
@@ -212,9 +216,9 @@ impl StageKind for FakeExecute {
                 });
             }
         }
-        let path = ctx.out_path("executions/part-00000.parquet")?;
-        grasp_trials::execute::write_executions(&path, &rows)
-            .map_err(|e| StageError::Other(Box::new(e)))?;
+        let mut w = ctx.writer(grasp_trials::EXECUTIONS)?;
+        w.write_rows(&rows)?;
+        w.finish()?;
         Ok(())
     }
 }
@@ -228,7 +232,10 @@ struct FakeLabel;
 impl StageKind for FakeLabel {
     type Params = FakeTrainParams;
     const KIND: &'static str = "fake_label";
-    const WRITES: &'static [&'static str] = &[Table::Scenes.name(), Table::Grasps.name()];
+    const WRITES: &'static [grasp_engine::Output] = &[
+        grasp_engine::Output::Table(grasp_schema::SCENES),
+        grasp_engine::Output::Table(grasp_schema::GRASPS),
+    ];
     fn reads(&self, _: &Self::Params) -> grasp_engine::Reads {
         grasp_engine::Reads::new()
     }
@@ -285,7 +292,8 @@ struct FakeSearch;
 impl StageKind for FakeSearch {
     type Params = FakeTrainParams;
     const KIND: &'static str = "fake_search";
-    const WRITES: &'static [&'static str] = &["trials"];
+    const WRITES: &'static [grasp_engine::Output] =
+        &[grasp_engine::Output::Table(grasp_search::TRIALS)];
     fn reads(&self, _: &Self::Params) -> grasp_engine::Reads {
         grasp_engine::Reads::new()
     }
@@ -334,9 +342,9 @@ impl StageKind for FakeSearch {
                 }
             })
             .collect();
-        let dir = ctx.out_path("trials/x")?;
-        let dir = dir.parent().expect("folder");
-        grasp_search::write_trials(dir, &rows).map_err(|e| StageError::Other(Box::new(e)))?;
+        let mut w = ctx.writer(grasp_search::TRIALS)?;
+        w.write_rows(&rows)?;
+        w.finish()?;
         Ok(())
     }
 }
@@ -572,7 +580,9 @@ stages:
         })
         .collect();
     let ids = tokio::runtime::Runtime::new().unwrap().block_on(async {
-        let (ctx, _) = grasp_eval::sql::session_for_inputs(&inputs).await.unwrap();
+        let (ctx, _) = grasp_eval::sql::session_for_inputs(&inputs, &tables())
+            .await
+            .unwrap();
         let sql = format!(
             "SELECT scene_id FROM ({})",
             grasp_report::sample_scenes_sql(40)
@@ -593,7 +603,9 @@ stages:
     };
     let rt = tokio::runtime::Runtime::new().unwrap();
     let acc = rt.block_on(async {
-        let (ctx, _) = grasp_eval::sql::session_for_inputs(&[input]).await.unwrap();
+        let (ctx, _) = grasp_eval::sql::session_for_inputs(&[input], &tables())
+            .await
+            .unwrap();
         let sql = format!(
             "SELECT checkpoint, sum(n_correct) * 1.0 / sum(n_images) AS acc FROM ({}) \
              WHERE t_iou = 0.25 AND t_ang = 30 GROUP BY checkpoint",
@@ -689,4 +701,13 @@ stages:
     assert!(html.contains("id=\"training\""));
     assert!(html.contains("add an evaluate stage"));
     assert!(!html.contains("id=\"data\""));
+}
+
+/// The tables a report's session registers: the core tables and evaluate's `matches`.
+fn tables() -> Vec<grasp_schema::TableDef> {
+    grasp_schema::Table::ALL
+        .into_iter()
+        .map(grasp_schema::Table::def)
+        .chain([grasp_eval::MATCHES])
+        .collect()
 }

@@ -13,6 +13,7 @@
 //! The schema version is stamped into every table's Arrow metadata
 //! (key [`META_SCHEMA_VERSION`]) and from there into each Parquet file's key-value metadata.
 
+mod def;
 mod depth;
 pub mod error;
 mod json;
@@ -26,16 +27,17 @@ use arrow::datatypes::Schema;
 use arrow::record_batch::RecordBatch;
 use error::Foreign;
 
+pub use def::{META_HUGGINGFACE, TableDef, field, is_image_type};
 pub use depth::{decode_depth_m, encode_depth_m};
-pub use json::{
-    StageTable, readme_markdown, readme_markdown_with, schema_json, table_json, type_text,
-};
+pub use json::{readme_markdown, readme_markdown_with, schema_json, type_text};
 pub use metric::Metric;
 pub use records::{
     GraspRecord, Image, MetricRecord, PredictionRecord, Record, RunRecord, SceneRecord, SimEnv,
     SplitRecord, TrialDetails, content_id, from_batch, to_batch,
 };
-pub use tables::Table;
+pub use tables::{
+    GRASPS, METRICS, PREDICTION_KEY, PREDICTIONS, RUNS, SCENES, SPLITS, Table, prediction_columns,
+};
 
 /// Version of the unified schema. Bump it, and add a migration, on any incompatible change.
 pub const SCHEMA_VERSION: u32 = 1;
@@ -95,12 +97,13 @@ impl From<arrow::error::ArrowError> for SchemaError {
 
 /// Checks that `found` carries every column of `table`'s schema with the same type and a
 /// nullability no looser than the schema's. Extra columns are allowed (forward compatibility).
-pub fn validate_schema(table: Table, found: &Schema) -> Result<(), SchemaError> {
+pub fn validate_schema(table: impl Into<TableDef>, found: &Schema) -> Result<(), SchemaError> {
+    let table: TableDef = table.into();
     if let Some(v) = found.metadata().get(META_SCHEMA_VERSION)
         && v.parse::<u32>().ok() != Some(SCHEMA_VERSION)
     {
         return Err(SchemaError::Version {
-            table: table.name(),
+            table: table.name,
             found: v.clone(),
         });
     }
@@ -108,13 +111,13 @@ pub fn validate_schema(table: Table, found: &Schema) -> Result<(), SchemaError> 
     for field in expected.fields() {
         let Ok(got) = found.field_with_name(field.name()) else {
             return Err(SchemaError::MissingColumn {
-                table: table.name(),
+                table: table.name,
                 column: field.name().clone(),
             });
         };
         if !types_match(got.data_type(), field.data_type()) {
             return Err(SchemaError::WrongType {
-                table: table.name(),
+                table: table.name,
                 column: field.name().clone(),
                 found: got.data_type().to_string(),
                 expected: field.data_type().to_string(),
@@ -122,7 +125,7 @@ pub fn validate_schema(table: Table, found: &Schema) -> Result<(), SchemaError> 
         }
         if got.is_nullable() && !field.is_nullable() {
             return Err(SchemaError::UnexpectedNullable {
-                table: table.name(),
+                table: table.name,
                 column: field.name().clone(),
             });
         }
@@ -154,7 +157,11 @@ fn types_match(a: &arrow::datatypes::DataType, b: &arrow::datatypes::DataType) -
 
 /// Re-labels a batch with the canonical schema of `table`: the table's columns, taken by
 /// name (extra columns dropped), with docs and the version metadata.
-pub fn with_table_schema(table: Table, batch: &RecordBatch) -> Result<RecordBatch, SchemaError> {
+pub fn with_table_schema(
+    table: impl Into<TableDef>,
+    batch: &RecordBatch,
+) -> Result<RecordBatch, SchemaError> {
+    let table: TableDef = table.into();
     validate_schema(table, batch.schema().as_ref())?;
     let schema: Arc<Schema> = table.schema();
     let columns = schema

@@ -1,11 +1,10 @@
 //! The Arrow schemas of every table, with a doc string on every field.
 
-use std::collections::HashMap;
 use std::sync::Arc;
 
 use arrow::datatypes::{DataType, Field, Fields, Schema, TimeUnit};
 
-use crate::{META_DOC, META_SCHEMA_VERSION, META_TABLE, SCHEMA_VERSION};
+use crate::def::{TableDef, field as f};
 
 /// The tables of the unified schema.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -37,14 +36,7 @@ impl Table {
 
     /// The table's name: its folder name in a workspace and its SQL name.
     pub const fn name(self) -> &'static str {
-        match self {
-            Table::Scenes => "scenes",
-            Table::Grasps => "grasps",
-            Table::Predictions => "predictions",
-            Table::Metrics => "metrics",
-            Table::Runs => "runs",
-            Table::Splits => "splits",
-        }
+        self.def().name
     }
 
     /// Looks a table up by name.
@@ -53,50 +45,83 @@ impl Table {
     }
 
     /// One sentence on what a row is.
-    pub fn doc(self) -> &'static str {
-        match self {
-            Table::Scenes => {
-                "One row per captured RGB-D view (a dataset image or a simulated render)."
-            }
-            Table::Grasps => {
-                "One row per grasp rectangle of a scene: a dataset label or a simulated trial, successes and failures."
-            }
-            Table::Predictions => {
-                "One row per predicted rectangle (top-1 per image) of a model at a checkpoint."
-            }
-            Table::Metrics => "One row per training run, phase, epoch and subset.",
-            Table::Runs => "Lineage: one row per stage execution of a pipeline.",
-            Table::Splits => "Which subset each scene belongs to, per split scheme and fold.",
-        }
+    pub const fn doc(self) -> &'static str {
+        self.def().doc
     }
 
     /// The table's canonical Arrow schema, with the schema version in its metadata.
     pub fn schema(self) -> Arc<Schema> {
-        let fields = match self {
-            Table::Scenes => scenes_fields(),
-            Table::Grasps => grasps_fields(),
-            Table::Predictions => predictions_fields(),
-            Table::Metrics => metrics_fields(),
-            Table::Runs => runs_fields(),
-            Table::Splits => splits_fields(),
-        };
-        let metadata = HashMap::from([
-            (META_SCHEMA_VERSION.to_owned(), SCHEMA_VERSION.to_string()),
-            (META_TABLE.to_owned(), self.name().to_owned()),
-        ]);
-        Arc::new(Schema::new_with_metadata(fields, metadata))
+        self.def().schema()
+    }
+
+    /// The table's definition.
+    pub const fn def(self) -> TableDef {
+        match self {
+            Table::Scenes => SCENES,
+            Table::Grasps => GRASPS,
+            Table::Predictions => PREDICTIONS,
+            Table::Metrics => METRICS,
+            Table::Runs => RUNS,
+            Table::Splits => SPLITS,
+        }
     }
 }
+
+impl From<Table> for TableDef {
+    fn from(t: Table) -> TableDef {
+        t.def()
+    }
+}
+
+const OWNER: &str = env!("CARGO_PKG_NAME");
+
+/// `scenes`: one row per captured RGB-D view (a dataset image or a simulated render).
+pub const SCENES: TableDef = TableDef::new(
+    "scenes",
+    "One row per captured RGB-D view (a dataset image or a simulated render).",
+    OWNER,
+    scenes_fields,
+);
+/// `grasps`: one row per grasp rectangle (label or simulator trial).
+pub const GRASPS: TableDef = TableDef::new(
+    "grasps",
+    "One row per grasp rectangle of a scene: a dataset label or a simulated trial, successes and failures.",
+    OWNER,
+    grasps_fields,
+);
+/// `predictions`: one row per predicted rectangle of a model at a checkpoint.
+pub const PREDICTIONS: TableDef = TableDef::new(
+    "predictions",
+    "One row per predicted rectangle (top-1 per image) of a model at a checkpoint.",
+    OWNER,
+    predictions_fields,
+);
+/// `metrics`: one row per training run, phase, epoch and subset.
+pub const METRICS: TableDef = TableDef::new(
+    "metrics",
+    "One row per training run, phase, epoch and subset.",
+    OWNER,
+    metrics_fields,
+);
+/// `runs`: lineage, one row per stage execution.
+pub const RUNS: TableDef = TableDef::new(
+    "runs",
+    "Lineage: one row per stage execution of a pipeline.",
+    OWNER,
+    runs_fields,
+);
+/// `splits`: which subset each scene belongs to.
+pub const SPLITS: TableDef = TableDef::new(
+    "splits",
+    "Which subset each scene belongs to, per split scheme and fold.",
+    OWNER,
+    splits_fields,
+);
 
 impl std::fmt::Display for Table {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str(self.name())
     }
-}
-
-fn f(name: &str, data_type: DataType, nullable: bool, doc: &str) -> Field {
-    Field::new(name, data_type, nullable)
-        .with_metadata(HashMap::from([(META_DOC.to_owned(), doc.to_owned())]))
 }
 
 /// The Hugging Face `datasets` Image layout: `struct<bytes: binary, path: string>`.
@@ -256,8 +281,10 @@ fn scenes_fields() -> Vec<Field> {
         f(
             "rgb",
             image_type(),
-            false,
-            "Colour image: PNG bytes (and optional original path), the Hugging Face Image layout.",
+            // Never null in a grasp table; nullable in Arrow because `datasets` only opens a
+            // nullable column as an `Image` feature (its own schemas are all nullable).
+            true,
+            "Colour image: PNG bytes (and optional original path), the Hugging Face Image layout; never null.",
         ),
         f(
             "mask",
@@ -377,6 +404,31 @@ fn grasps_fields() -> Vec<Field> {
         ),
     ]);
     v
+}
+
+/// The columns that identify a prediction: tables keyed by predictions (evaluate's `matches`)
+/// start with them.
+pub const PREDICTION_KEY: [&str; 6] = [
+    "run_id",
+    "phase",
+    "epoch",
+    "checkpoint",
+    "subset",
+    "scene_id",
+];
+
+/// The `predictions` columns named in `names`, in the table's order, with its types, nullability
+/// and docs: the one definition of a prediction's columns for the tables that repeat them.
+pub fn prediction_columns(names: &[&str]) -> Vec<Field> {
+    let fields = predictions_fields();
+    debug_assert!(
+        names.iter().all(|n| fields.iter().any(|f| f.name() == n)),
+        "not a predictions column: {names:?}"
+    );
+    fields
+        .into_iter()
+        .filter(|f| names.contains(&f.name().as_str()))
+        .collect()
 }
 
 fn predictions_fields() -> Vec<Field> {

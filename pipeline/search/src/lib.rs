@@ -10,7 +10,7 @@
 //!   seed, journalled so an interrupted study resumes; failed trials are recorded and the
 //!   search goes on. Generic over an [`Objective`](study::Objective): a `train` run in the
 //!   stage, a cheap function in tests.
-//! * [`trials`]: the `trials` table ([`trials_schema`]).
+//! * [`trials`]: the `trials` table ([`TRIALS`]).
 //! * [`stage`]: the `search` stage kind; its output is its best trial's `train` output plus
 //!   `trials`, so `init_from: <search stage>` works as for a `train` stage.
 //! * [`plots`]: optimisation history, parameter importance and slices for the report.
@@ -36,10 +36,7 @@ pub use sampler::SamplerConfig;
 pub use space::{Distribution, ParamValues, Space};
 pub use stage::{ObjectiveConfig, Search, SearchParams};
 pub use study::{Journal, Objective, Reporter, StudyConfig, Trial, Verdict, run_study};
-pub use trials::{
-    TRIALS_DOC, TRIALS_TABLE, TrialParam, TrialRecord, TrialState, read_trials, trials_schema,
-    write_trials,
-};
+pub use trials::{TRIALS, TrialParam, TrialRecord, TrialState, read_trials, write_trials};
 
 /// Which objective is better.
 #[derive(

@@ -151,11 +151,11 @@ pub struct Search;
 impl StageKind for Search {
     type Params = SearchParams;
     const KIND: &'static str = "search";
-    const WRITES: &'static [&'static str] = &[
-        crate::trials::TRIALS_TABLE,
-        grasp_schema::Table::Metrics.name(),
-        grasp_schema::Table::Predictions.name(),
-        grasp_train::stage::CHECKPOINT,
+    const WRITES: &'static [grasp_engine::Output] = &[
+        grasp_engine::Output::Table(crate::trials::TRIALS),
+        grasp_engine::Output::Table(grasp_schema::METRICS),
+        grasp_engine::Output::Table(grasp_schema::PREDICTIONS),
+        grasp_engine::Output::Artifact(grasp_train::stage::CHECKPOINT),
     ];
 
     fn reads(&self, params: &SearchParams) -> grasp_engine::Reads {
@@ -424,7 +424,7 @@ fn run_stage(params: &SearchParams, ctx: &StageContext) -> Result<(), SearchErro
         && let Ok(file) = serde_json::from_str::<StudyFile>(&text)
         && file.key == key
     {
-        earlier = trials::read_trials(&prev.join(trials::TRIALS_TABLE))?;
+        earlier = trials::read_trials(&prev.join(trials::TRIALS.name))?;
         if let Some(best) = file.best_trial {
             let dir = journal.trial_dir(best);
             if !dir.exists() {
@@ -487,10 +487,9 @@ fn run_stage(params: &SearchParams, ctx: &StageContext) -> Result<(), SearchErro
             link_tree(&best_dir.join(part), &ctx.out_dir.join(part))?;
         }
     }
-    let table_dir = ctx.out_dir.join(trials::TRIALS_TABLE);
-    std::fs::create_dir_all(&table_dir)
-        .map_err(|e| SearchError::io("creating folder", &table_dir, e))?;
-    trials::write_trials(&table_dir, &outcome.trials)?;
+    let mut writer = ctx.writer(trials::TRIALS)?;
+    writer.write_rows(&outcome.trials)?;
+    writer.finish()?;
     let values = best.param_values()?;
     let best_train = apply(&params.train, &values)?;
     let best_json = serde_json::json!({

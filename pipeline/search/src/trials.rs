@@ -4,23 +4,25 @@
 //! `grasp-schema`), written as `trials/part-00000.parquet` of the `search` stage's output with
 //! grasp-io's atomic file write, the schema version and table name in the file's metadata.
 
-use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use arrow::datatypes::{DataType, Field, Fields, Schema};
-use arrow::record_batch::RecordBatch;
+use arrow::datatypes::{DataType, Field, Fields};
+use grasp_schema::TableDef;
+use grasp_schema::field as f;
 use serde::{Deserialize, Serialize};
 
 use crate::SearchError;
 
-/// Name of the table (its folder in a stage output).
-pub const TRIALS_TABLE: &str = "trials";
-
-/// One sentence on what a row is (for `schemas/`).
-pub const TRIALS_DOC: &str = "One row per trial of a `search` stage's study: the searched \
-     params, how it ended (complete, pruned, failed), the objective metric after each epoch, \
-     the objective, seconds and seed.";
+/// The `trials` table, owned by this crate.
+pub const TRIALS: TableDef = TableDef::new(
+    "trials",
+    "One row per trial of a `search` stage's study: the searched params, how it ended \
+     (complete, pruned, failed), the objective metric after each epoch, the objective, seconds \
+     and seed.",
+    env!("CARGO_PKG_NAME"),
+    trials_fields,
+);
 
 /// How a trial ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -90,15 +92,7 @@ impl TrialRecord {
     }
 }
 
-fn f(name: &str, data_type: DataType, nullable: bool, doc: &str) -> Field {
-    Field::new(name, data_type, nullable).with_metadata(HashMap::from([(
-        grasp_schema::META_DOC.to_owned(),
-        doc.to_owned(),
-    )]))
-}
-
-/// The Arrow schema of `trials`, with the schema version and table name in its metadata.
-pub fn trials_schema() -> Arc<Schema> {
+fn trials_fields() -> Vec<Field> {
     let param = Fields::from(vec![
         f(
             "name",
@@ -120,7 +114,7 @@ pub fn trials_schema() -> Arc<Schema> {
             "The value as text (the choice itself for categoricals).",
         ),
     ]);
-    let fields = vec![
+    vec![
         f(
             "study",
             DataType::Utf8,
@@ -193,98 +187,19 @@ pub fn trials_schema() -> Arc<Schema> {
             true,
             "Why a failed trial failed; NULL otherwise.",
         ),
-    ];
-    Arc::new(Schema::new_with_metadata(
-        fields,
-        HashMap::from([
-            (
-                grasp_schema::META_SCHEMA_VERSION.to_owned(),
-                grasp_schema::SCHEMA_VERSION.to_string(),
-            ),
-            (grasp_schema::META_TABLE.to_owned(), TRIALS_TABLE.to_owned()),
-        ]),
-    ))
+    ]
 }
 
-fn terr(path: &Path, e: impl std::fmt::Display) -> SearchError {
-    SearchError::Trials {
-        path: path.to_owned(),
-        message: e.to_string(),
-    }
+/// Writes `rows` into a `trials` folder (outside a stage; the search stage writes through
+/// `ctx.writer(TRIALS)`).
+pub fn write_trials(dir: &Path, rows: &[TrialRecord]) -> Result<(), SearchError> {
+    grasp_io::stage_table::write_rows(dir, TRIALS, rows)?;
+    Ok(())
 }
 
-/// Rows → a batch with the canonical schema.
-pub fn trials_batch(rows: &[TrialRecord]) -> Result<RecordBatch, arrow::error::ArrowError> {
-    let schema = trials_schema();
-    let batch = serde_arrow::to_record_batch(schema.fields(), &rows)
-        .map_err(|e| arrow::error::ArrowError::ExternalError(Box::new(e)))?;
-    RecordBatch::try_new(schema, batch.columns().to_vec())
-}
-
-/// Writes `rows` as `dir/part-00000.parquet` (zstd), atomically.
-pub fn write_trials(dir: &Path, rows: &[TrialRecord]) -> Result<PathBuf, SearchError> {
-    let path = dir.join("part-00000.parquet");
-    let batch = trials_batch(rows).map_err(|e| terr(&path, e))?;
-    let props = parquet::file::properties::WriterProperties::builder()
-        .set_compression(parquet::basic::Compression::ZSTD(
-            parquet::basic::ZstdLevel::try_new(3).expect("level 3"),
-        ))
-        .set_created_by(format!("grasp {}", env!("CARGO_PKG_VERSION")))
-        .build();
-    let mut bytes = Vec::new();
-    let mut w = parquet::arrow::ArrowWriter::try_new(&mut bytes, batch.schema(), Some(props))
-        .map_err(|e| terr(&path, e))?;
-    w.write(&batch).map_err(|e| terr(&path, e))?;
-    w.close().map_err(|e| terr(&path, e))?;
-    grasp_io::write_atomic(&path, &bytes)?;
-    Ok(path)
-}
-
-/// Reads every Parquet file of a `trials` folder, in file-name order, checking the columns.
+/// Reads every Parquet file of a `trials` folder, in file-name order, checking the schema.
 pub fn read_trials(dir: &Path) -> Result<Vec<TrialRecord>, SearchError> {
-    let mut files: Vec<_> = std::fs::read_dir(dir)
-        .map_err(|e| terr(dir, e))?
-        .flatten()
-        .map(|e| e.path())
-        .filter(|p| {
-            p.extension().is_some_and(|e| e == "parquet")
-                && !p
-                    .file_name()
-                    .is_some_and(|n| n.to_string_lossy().starts_with('.'))
-        })
-        .collect();
-    files.sort();
-    let want = trials_schema();
-    let mut out = Vec::new();
-    for p in files {
-        let file = std::fs::File::open(&p).map_err(|e| terr(&p, e))?;
-        let reader = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(file)
-            .and_then(parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::build)
-            .map_err(|e| terr(&p, e))?;
-        for batch in reader {
-            let batch = batch.map_err(|e| terr(&p, e))?;
-            for field in want.fields() {
-                let Ok(have) = batch.schema().field_with_name(field.name()).cloned() else {
-                    return Err(terr(&p, format!("missing column `{}`", field.name())));
-                };
-                if !have.data_type().equals_datatype(field.data_type()) {
-                    return Err(terr(
-                        &p,
-                        format!(
-                            "column `{}`: expected {}, found {}",
-                            field.name(),
-                            field.data_type(),
-                            have.data_type()
-                        ),
-                    ));
-                }
-            }
-            let rows: Vec<TrialRecord> =
-                serde_arrow::from_record_batch(&batch).map_err(|e| terr(&p, e))?;
-            out.extend(rows);
-        }
-    }
-    Ok(out)
+    Ok(grasp_io::stage_table::read_rows(dir, TRIALS)?)
 }
 
 #[cfg(test)]
@@ -323,7 +238,7 @@ mod tests {
         let rows = vec![record(0), record(1)];
         write_trials(dir.path(), &rows).unwrap();
         assert_eq!(read_trials(dir.path()).unwrap(), rows);
-        let schema = trials_schema();
+        let schema = TRIALS.schema();
         assert!(
             schema
                 .fields()

@@ -23,10 +23,10 @@ struct SynthParams {
 impl StageKind for Synth {
     type Params = SynthParams;
     const KIND: &'static str = "synth";
-    const WRITES: &'static [&'static str] = &[
-        Table::Scenes.name(),
-        Table::Grasps.name(),
-        Table::Splits.name(),
+    const WRITES: &'static [grasp_engine::Output] = &[
+        grasp_engine::Output::Table(grasp_schema::SCENES),
+        grasp_engine::Output::Table(grasp_schema::GRASPS),
+        grasp_engine::Output::Table(grasp_schema::SPLITS),
     ];
     fn reads(&self, _: &Self::Params) -> grasp_engine::Reads {
         grasp_engine::Reads::new()

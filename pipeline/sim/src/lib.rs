@@ -54,6 +54,7 @@ pub mod mesh;
 pub mod objects;
 pub mod objects_table;
 pub mod raster;
+pub mod recipe;
 pub mod scene;
 pub mod stage;
 pub mod terrain;

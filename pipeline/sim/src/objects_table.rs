@@ -2,23 +2,30 @@
 //!
 //! A stage table: defined in this crate (Arrow schema with a doc on every field, and a serde
 //! record, in the style of `grasp-schema`), described in the committed `schemas/objects.json`
-//! by `grasp schema --write schemas`; it is written with a plain Parquet `ArrowWriter` to
-//! `objects/part-00000.parquet` in the stage output.
+//! by `grasp schema --write schemas`; the stage writes it through `ctx.writer(OBJECTS)` like
+//! every table. [`input_objects`] loads the models of a stage's `objects` inputs: the one
+//! loader of `simulate`, `label` and `execute`.
 
-use std::collections::HashMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use arrow::datatypes::{DataType, Field, Schema};
+use arrow::datatypes::{DataType, Field};
 use arrow::record_batch::RecordBatch;
+use grasp_engine::InputOutput;
+use grasp_schema::TableDef;
 use serde::{Deserialize, Serialize};
 
-/// Name of the table (its folder in a stage output).
-pub const OBJECTS_TABLE: &str = "objects";
+use crate::mesh::MeshError;
+use crate::objects::{ObjectKind, ObjectModel, read_urdf};
 
-/// What the table holds (the doc of `schemas/objects.json`).
-pub const OBJECTS_DOC: &str = "One row per object model of an `objects` stage: parametric tubes \
-    and converted meshes, with their collision parts, mass and inertia, and the files of the model.";
+/// The `objects` table, owned by this crate.
+pub const OBJECTS: TableDef = TableDef::new(
+    "objects",
+    "One row per object model of an `objects` stage: parametric tubes and converted meshes, with \
+     their collision parts, mass and inertia, and the files of the model.",
+    env!("CARGO_PKG_NAME"),
+    objects_fields,
+);
 
 /// One row of `objects`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -41,19 +48,15 @@ pub struct ObjectRecord {
 }
 
 fn f(name: &str, data_type: DataType, doc: &str) -> Field {
-    Field::new(name, data_type, false).with_metadata(HashMap::from([(
-        grasp_schema::META_DOC.to_owned(),
-        doc.to_owned(),
-    )]))
+    grasp_schema::field(name, data_type, false, doc)
 }
 
 fn fixed(n: i32) -> DataType {
     DataType::FixedSizeList(Arc::new(Field::new("item", DataType::Float64, false)), n)
 }
 
-/// The Arrow schema of `objects`, with the schema version in its metadata.
-pub fn objects_schema() -> Arc<Schema> {
-    let fields = vec![
+fn objects_fields() -> Vec<Field> {
+    vec![
         f(
             "object_id",
             DataType::Utf8,
@@ -105,47 +108,81 @@ pub fn objects_schema() -> Arc<Schema> {
             fixed(3),
             "Bounding-box maximum of the visual mesh, object frame, metres.",
         ),
-    ];
-    let metadata = HashMap::from([
-        (
-            grasp_schema::META_SCHEMA_VERSION.to_owned(),
-            grasp_schema::SCHEMA_VERSION.to_string(),
-        ),
-        (
-            grasp_schema::META_TABLE.to_owned(),
-            OBJECTS_TABLE.to_owned(),
-        ),
-    ]);
-    Arc::new(Schema::new_with_metadata(fields, metadata))
+    ]
 }
 
 /// Why the table could not be written or read.
 #[derive(Debug, thiserror::Error)]
 pub enum ObjectsTableError {
-    #[error("objects table {path}: {message}")]
-    Table { path: String, message: String },
+    #[error("objects table {}", path.display())]
+    Table {
+        path: PathBuf,
+        #[source]
+        source: Box<grasp_io::IoError>,
+    },
+    #[error("object `{object_id}` of `{stage}`")]
+    Model {
+        stage: String,
+        object_id: String,
+        #[source]
+        source: MeshError,
+    },
 }
 
-fn terr(path: &Path, e: &grasp_io::IoError) -> ObjectsTableError {
+fn terr(path: &Path, e: grasp_io::IoError) -> ObjectsTableError {
     ObjectsTableError::Table {
-        path: path.display().to_string(),
-        message: grasp_schema::error::chain(e).to_string(),
+        path: path.to_owned(),
+        source: Box::new(e),
     }
+}
+
+/// The object models of every input whose manifest lists an `objects` table, in input and row
+/// order, each with the name of the stage it came from. URDF paths are relative to that
+/// stage's output folder.
+pub fn input_objects(
+    inputs: &[InputOutput],
+) -> Result<Vec<(Arc<ObjectModel>, String)>, ObjectsTableError> {
+    let mut out = Vec::new();
+    for input in inputs {
+        let Some(dir) = input.table_dir(OBJECTS.name) else {
+            continue;
+        };
+        for r in read_objects(&dir)? {
+            let kind = if r.kind == "tube" {
+                ObjectKind::Tube
+            } else {
+                ObjectKind::Mesh
+            };
+            let urdf = input.dir.join(&r.urdf_path);
+            let m = read_urdf(&r.object_id, kind, &r.source_path, r.scale, &urdf).map_err(
+                |source| ObjectsTableError::Model {
+                    stage: input.stage.clone(),
+                    object_id: r.object_id.clone(),
+                    source,
+                },
+            )?;
+            out.push((Arc::new(m), input.stage.clone()));
+        }
+    }
+    Ok(out)
 }
 
 /// Rows → a batch with the canonical schema.
 pub fn objects_batch(rows: &[ObjectRecord]) -> Result<RecordBatch, arrow::error::ArrowError> {
-    grasp_io::stage_table::rows_to_batch(objects_schema(), rows)
+    grasp_io::stage_table::rows_to_batch(OBJECTS.schema(), rows)
 }
 
-/// Writes `rows` as one Parquet file.
-pub fn write_objects(path: &Path, rows: &[ObjectRecord]) -> Result<(), ObjectsTableError> {
-    grasp_io::stage_table::write_rows(path, objects_schema(), rows).map_err(|e| terr(path, &e))
+/// Writes `rows` into an `objects` folder (outside a stage; a stage writes through
+/// `ctx.writer(OBJECTS)`).
+pub fn write_objects(dir: &Path, rows: &[ObjectRecord]) -> Result<(), ObjectsTableError> {
+    grasp_io::stage_table::write_rows(dir, OBJECTS, rows)
+        .map(drop)
+        .map_err(|e| terr(dir, e))
 }
 
 /// Reads every Parquet file of an `objects` folder, in file-name order.
 pub fn read_objects(dir: &Path) -> Result<Vec<ObjectRecord>, ObjectsTableError> {
-    grasp_io::stage_table::read_rows(dir).map_err(|e| terr(dir, &e))
+    grasp_io::stage_table::read_rows(dir, OBJECTS).map_err(|e| terr(dir, e))
 }
 
 #[cfg(test)]
@@ -168,8 +205,7 @@ mod tests {
             bbox_min_m: vec![-0.01, -0.01, -0.06],
             bbox_max_m: vec![0.01, 0.01, 0.06],
         };
-        let p = dir.path().join("part-00000.parquet");
-        write_objects(&p, std::slice::from_ref(&row)).unwrap();
+        write_objects(dir.path(), std::slice::from_ref(&row)).unwrap();
         assert_eq!(read_objects(dir.path()).unwrap(), vec![row]);
     }
 }

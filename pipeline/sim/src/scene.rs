@@ -17,6 +17,7 @@ use crate::camera::{Camera, Intrinsics};
 use crate::math::{DVec3, Quat, Vec2, Vec3};
 use crate::objects::ObjectModel;
 use crate::raster::{Frame, Haze, Lighting, Renderer};
+use crate::stage::TubeSet;
 use crate::terrain::{GroundSpec, RockSpec, TerrainSource, make_rocks};
 use crate::world::{
     PhysicsSpec, SettleError, SettleReport, SettleSpec, SimWorld, Snapshot, StaticScene,
@@ -214,10 +215,21 @@ impl Default for DepthNoiseSpec {
     }
 }
 
-/// Everything that defines a scene except its object, seed and index.
+/// Everything that defines the scenes of a `simulate` stage: its params (`kind: simulate`),
+/// and what `label` and `execute` regenerate its scenes from (the stage's scene recipe holds
+/// it). Scene `i` is drawn from the spec, its object, `seed` and `i` alone.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SceneSpec {
+    /// Scenes to make (default 10).
+    #[serde(default = "default_scenes")]
+    pub scenes: u64,
+    /// Seed: scene i draws from (seed, i) alone (default 0).
+    #[serde(default)]
+    pub seed: u64,
+    /// The tube used when no input has an `objects` table (default: the reference tube).
+    #[serde(default)]
+    pub tube: TubeSet,
     #[serde(default)]
     pub physics: PhysicsSpec,
     #[serde(default)]
@@ -240,11 +252,17 @@ pub struct SceneSpec {
     /// failed (default 3).
     #[serde(default = "default_attempts")]
     pub max_attempts: u32,
+    /// Worker threads (default 0: all cores); no scene depends on it.
+    #[serde(default)]
+    pub threads: usize,
 }
 
 impl Default for SceneSpec {
     fn default() -> Self {
         SceneSpec {
+            scenes: default_scenes(),
+            seed: 0,
+            tube: TubeSet::default(),
             physics: PhysicsSpec::default(),
             ground: GroundSpec::default(),
             rocks: default_rocks(),
@@ -254,8 +272,13 @@ impl Default for SceneSpec {
             lighting: LightingSpec::default(),
             depth_noise: None,
             max_attempts: default_attempts(),
+            threads: 0,
         }
     }
+}
+
+fn default_scenes() -> u64 {
+    10
 }
 
 #[allow(clippy::unnecessary_wraps)] // A serde default for an optional field.
@@ -267,6 +290,36 @@ fn default_attempts() -> u32 {
 }
 
 impl SceneSpec {
+    /// The JSON of the fields that define a scene's content, which its id hashes: every field
+    /// but how many scenes, the seed and the index (hashed apart), the default tube (its
+    /// object's id is) and the threads.
+    fn defining_json(&self) -> String {
+        #[derive(Serialize)]
+        struct Defining<'a> {
+            physics: &'a PhysicsSpec,
+            ground: &'a GroundSpec,
+            rocks: &'a Option<RockSpec>,
+            drop: &'a DropSpec,
+            settle: &'a SettleSpec,
+            camera: &'a CameraSpec,
+            lighting: &'a LightingSpec,
+            depth_noise: &'a Option<DepthNoiseSpec>,
+            max_attempts: u32,
+        }
+        serde_json::to_string(&Defining {
+            physics: &self.physics,
+            ground: &self.ground,
+            rocks: &self.rocks,
+            drop: &self.drop,
+            settle: &self.settle,
+            camera: &self.camera,
+            lighting: &self.lighting,
+            depth_noise: &self.depth_noise,
+            max_attempts: self.max_attempts,
+        })
+        .expect("spec serialises")
+    }
+
     /// The reference protocol: flat plain plane, no rocks, the reference camera, a fixed
     /// 480-step settle, no shadows.
     pub fn reference() -> SceneSpec {
@@ -325,12 +378,16 @@ impl SceneSpec {
     }
 }
 
-/// Why a scene could not be made. The message holds the whole reason (the simulate stage
-/// reports a failed scene by its message alone), so nothing is returned from `source()`.
+/// Why a scene could not be made. A failed settle is the source of [`SceneError::Settle`]
+/// (show it with [`grasp_schema::error::chain`]).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum SceneError {
-    #[error("scene {index}: {}", grasp_schema::error::chain(error))]
-    Settle { index: u64, error: SettleError },
+    #[error("scene {index}")]
+    Settle {
+        index: u64,
+        #[source]
+        error: SettleError,
+    },
     #[error(
         "scene {index}: object `{object_id}` left the view ({visible_px} pixels visible, touching the border: {at_border})"
     )]
@@ -376,7 +433,7 @@ pub fn scene_rng(seed: u64, index: u64, attempt: u32) -> ChaCha8Rng {
 
 /// The stable id of a scene: a hash of its spec, object, seed and index.
 pub fn scene_id(spec: &SceneSpec, object_id: &str, seed: u64, index: u64) -> String {
-    let json = serde_json::to_string(spec).expect("spec serialises");
+    let json = spec.defining_json();
     grasp_schema::content_id(&[
         b"sim",
         json.as_bytes(),
@@ -645,17 +702,17 @@ impl SimScene {
 mod tests {
     use super::*;
 
-    /// The settle reason is in the message once, and not again as a source.
+    /// The settle reason is the source, not part of the message: the chain shows it once.
     #[test]
     fn a_settle_error_shows_its_reason_once() {
         let e = SceneError::Settle {
             index: 3,
             error: SettleError::NonFinite { steps: 5 },
         };
+        assert_eq!(e.to_string(), "scene 3");
         assert_eq!(
-            e.to_string(),
+            grasp_schema::error::chain(&e).to_string(),
             "scene 3: the physics became non-finite after 5 steps"
         );
-        assert_eq!(grasp_schema::error::chain(&e).to_string(), e.to_string());
     }
 }

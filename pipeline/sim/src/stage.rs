@@ -2,7 +2,6 @@
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 
 use grasp_engine::{StageContext, StageError, StageKind};
 use grasp_schema::{SceneRecord, Table};
@@ -12,15 +11,13 @@ use serde::{Deserialize, Serialize};
 
 use crate::mesh::TubeCaps;
 use crate::objects::{
-    MeshConvert, MeshScale, ObjectKind, ObjectModel, TubeDims, VhacdSpec, ViewFit, convert_mesh,
-    read_urdf, tube_model, write_urdf,
+    MeshConvert, MeshScale, ObjectModel, TubeDims, VhacdSpec, ViewFit, convert_mesh, tube_model,
+    write_urdf,
 };
-use crate::objects_table::{OBJECTS_TABLE, ObjectRecord, read_objects, write_objects};
-use crate::scene::{
-    CameraSpec, DepthNoiseSpec, DropSpec, IntrinsicsSpec, LightingSpec, SceneSpec, generate_scene,
-};
-use crate::terrain::{GroundSpec, RockSpec, TerrainSource};
-use crate::world::{PhysicsSpec, SettleSpec};
+use crate::objects_table::{OBJECTS, ObjectRecord, input_objects};
+use crate::recipe::SceneRecipe;
+use crate::scene::{IntrinsicsSpec, SceneSpec, generate_scene};
+use crate::terrain::TerrainSource;
 
 // ---------------------------------------------------------------------------------------------
 // objects
@@ -277,7 +274,8 @@ fn record(model: &ObjectModel, urdf_rel: String) -> ObjectRecord {
 impl StageKind for ObjectsStage {
     type Params = ObjectsParams;
     const KIND: &'static str = "objects";
-    const WRITES: &'static [&'static str] = &[OBJECTS_TABLE];
+    const WRITES: &'static [grasp_engine::Output] =
+        &[grasp_engine::Output::Table(crate::objects_table::OBJECTS)];
 
     fn reads(&self, _params: &Self::Params) -> grasp_engine::Reads {
         grasp_engine::Reads::new()
@@ -394,8 +392,9 @@ impl StageKind for ObjectsStage {
             ));
             rows.push(record(m, rel));
         }
-        let path = ctx.out_path(format!("{OBJECTS_TABLE}/part-00000.parquet"))?;
-        write_objects(&path, &rows).map_err(|e| StageError::Other(Box::new(e)))?;
+        let mut writer = ctx.writer(OBJECTS)?;
+        writer.write_rows(&rows)?;
+        writer.finish()?;
         ctx.info(format!(
             "wrote {} objects; skipped {} mesh(es){}",
             rows.len(),
@@ -410,110 +409,11 @@ impl StageKind for ObjectsStage {
     }
 }
 
-/// Loads the object models of every input that has an `objects` table, in input order.
-pub fn load_input_objects(ctx: &StageContext) -> Result<Vec<Arc<ObjectModel>>, StageError> {
-    let mut out = Vec::new();
-    for input in &ctx.inputs {
-        let dir = input.dir.join(OBJECTS_TABLE);
-        if !dir.is_dir() {
-            continue;
-        }
-        let rows = read_objects(&dir).map_err(|e| StageError::Other(Box::new(e)))?;
-        for r in rows {
-            let kind = if r.kind == "tube" {
-                ObjectKind::Tube
-            } else {
-                ObjectKind::Mesh
-            };
-            let m = read_urdf(
-                &r.object_id,
-                kind,
-                &r.source_path,
-                r.scale,
-                &input.dir.join(&r.urdf_path),
-            )
-            .map_err(|e| StageError::Other(Box::new(e)))?;
-            out.push(Arc::new(m));
-        }
-    }
-    Ok(out)
-}
-
 // ---------------------------------------------------------------------------------------------
 // simulate
 
-/// Params of a `simulate` stage.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
-#[serde(deny_unknown_fields)]
-pub struct SimulateParams {
-    /// Scenes to make (default 10).
-    #[serde(default = "default_scenes")]
-    pub scenes: u64,
-    /// Seed: scene i draws from (seed, i) alone (default 0).
-    #[serde(default)]
-    pub seed: u64,
-    /// The tube used when no input has an `objects` table (default: the reference tube).
-    #[serde(default)]
-    pub tube: TubeSet,
-    #[serde(default)]
-    pub physics: PhysicsSpec,
-    #[serde(default)]
-    pub ground: GroundSpec,
-    /// Rocks; `null` for none (default: 8 small rocks).
-    #[serde(default = "default_rocks")]
-    pub rocks: Option<RockSpec>,
-    #[serde(default)]
-    pub drop: DropSpec,
-    #[serde(default)]
-    pub settle: SettleSpec,
-    #[serde(default)]
-    pub camera: CameraSpec,
-    #[serde(default)]
-    pub lighting: LightingSpec,
-    /// Depth noise; `null` (default) for perfect depth.
-    #[serde(default)]
-    pub depth_noise: Option<DepthNoiseSpec>,
-    /// Fresh draws of a scene that does not settle or leaves the view (default 3).
-    #[serde(default = "default_attempts")]
-    pub max_attempts: u32,
-    /// Worker threads (default 0: all cores).
-    #[serde(default)]
-    pub threads: usize,
-}
-
-fn default_scenes() -> u64 {
-    10
-}
-#[allow(clippy::unnecessary_wraps)] // A serde default for an optional field.
-fn default_rocks() -> Option<RockSpec> {
-    Some(RockSpec::default())
-}
-fn default_attempts() -> u32 {
-    3
-}
-
-impl Default for SimulateParams {
-    fn default() -> Self {
-        serde_json::from_str("{}").expect("all params have defaults")
-    }
-}
-
-impl SimulateParams {
-    /// The scene-defining part.
-    pub fn scene_spec(&self) -> SceneSpec {
-        SceneSpec {
-            physics: self.physics.clone(),
-            ground: self.ground.clone(),
-            rocks: self.rocks.clone(),
-            drop: self.drop,
-            settle: self.settle,
-            camera: self.camera.clone(),
-            lighting: self.lighting.clone(),
-            depth_noise: self.depth_noise,
-            max_attempts: self.max_attempts,
-        }
-    }
-}
+/// Params of a `simulate` stage: its scene spec, one type.
+pub type SimulateParams = SceneSpec;
 
 /// Simulates N scenes in parallel and writes their `scenes` rows.
 #[derive(Debug, Default)]
@@ -522,11 +422,14 @@ pub struct SimulateStage;
 impl StageKind for SimulateStage {
     type Params = SimulateParams;
     const KIND: &'static str = "simulate";
-    const WRITES: &'static [&'static str] = &[Table::Scenes.name()];
+    const WRITES: &'static [grasp_engine::Output] = &[
+        grasp_engine::Output::Table(grasp_schema::SCENES),
+        grasp_engine::Output::Artifact(crate::recipe::SCENE_RECIPE),
+    ];
 
     /// Object models when an input has them (else its parametric tube).
     fn reads(&self, _params: &Self::Params) -> grasp_engine::Reads {
-        grasp_engine::Reads::new().optional(OBJECTS_TABLE)
+        grasp_engine::Reads::new().optional(OBJECTS.name)
     }
 
     fn describe(&self) -> &'static str {
@@ -546,7 +449,7 @@ impl StageKind for SimulateStage {
             return Err("scenes must be at least 1".into());
         }
         p.tube.validate()?;
-        p.scene_spec().validate()
+        p.validate()
     }
 
     fn source_paths(&self, p: &SimulateParams, base_dir: &Path) -> Vec<PathBuf> {
@@ -558,12 +461,19 @@ impl StageKind for SimulateStage {
     }
 
     fn run(&self, p: &SimulateParams, ctx: &StageContext) -> Result<(), StageError> {
-        let spec = p.scene_spec();
-        let mut objects = load_input_objects(ctx)?;
-        if objects.is_empty() {
-            objects.push(Arc::new(tube_model("tube_000", &p.tube.dims(0, 0))));
-        }
-        let terrain = TerrainSource::load(&spec.ground, &ctx.base_dir)
+        let inputs = input_objects(&ctx.inputs).map_err(|e| StageError::Other(Box::new(e)))?;
+        // The recipe first: it names the object of every scene, for label and execute.
+        let recipe = SceneRecipe::new(p, &inputs);
+        recipe
+            .write(&ctx.out_dir)
+            .map_err(|e| StageError::Other(Box::new(e)))?;
+        let objects = recipe
+            .resolve_objects(
+                &ctx.stage,
+                &inputs.into_iter().map(|(m, _)| m).collect::<Vec<_>>(),
+            )
+            .map_err(|e| StageError::Other(Box::new(e)))?;
+        let terrain = TerrainSource::load(&p.ground, &ctx.base_dir)
             .map_err(|e| StageError::Other(Box::new(e)))?;
         let indices: Vec<u64> = (0..p.scenes)
             .filter(|i| ctx.shard.is_none_or(|s| s.owns(*i as usize)))
@@ -572,7 +482,7 @@ impl StageKind for SimulateStage {
             "{} scenes ({} objects, ground {}, seed {})",
             indices.len(),
             objects.len(),
-            spec.ground.label(),
+            p.ground.label(),
             p.seed
         ));
         let pool = rayon::ThreadPoolBuilder::new()
@@ -588,7 +498,7 @@ impl StageKind for SimulateStage {
                 part.par_iter()
                     .map(|&i| {
                         let object = &objects[(i % objects.len() as u64) as usize];
-                        let r = generate_scene(&spec, &terrain, object, p.seed, i)
+                        let r = generate_scene(p, &terrain, object, p.seed, i)
                             .map(|s| s.record(&object.source_path))
                             .map_err(|e| e.to_string());
                         bar.inc(1);

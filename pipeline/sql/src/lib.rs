@@ -19,7 +19,7 @@ use datafusion::error::DataFusionError;
 use datafusion::execution::context::SQLOptions;
 use datafusion::prelude::{SessionConfig, SessionContext};
 use grasp_io::Workspace;
-use grasp_schema::Table;
+use grasp_schema::TableDef;
 
 /// Errors of the SQL layer.
 #[derive(Debug, thiserror::Error)]
@@ -97,16 +97,24 @@ async fn register_listing(
     name: datafusion::common::TableReference,
     table: &str,
     dirs: &[std::path::PathBuf],
+    tables: &[TableDef],
 ) -> Result<(), SqlError> {
-    let schema = Table::from_name(table).map(Table::schema);
+    let schema = tables
+        .iter()
+        .find(|t| t.name == table)
+        .map(TableDef::schema);
     Ok(register_parquet_dirs(ctx, name, dirs, schema).await?)
 }
 
 /// Registers every committed table of `workspace`: `<output>.<table>` for each stage output,
-/// `<table>` over every output that has it, and `runs` (lineage). Returns the names registered.
+/// `<table>` over every output that has it, and `runs` (lineage). A table of `tables` (the
+/// binary's registry) gets its canonical schema; a table no registered kind writes (a
+/// workspace from another build) gets the schema its files carry. Returns the names
+/// registered.
 pub async fn register_workspace(
     ctx: &SessionContext,
     workspace: &Workspace,
+    tables: &[TableDef],
 ) -> Result<Vec<String>, SqlError> {
     let catalog = ctx.catalog("grasp").expect("default catalog");
     let mut names = Vec::new();
@@ -121,6 +129,7 @@ pub async fn register_workspace(
             datafusion::common::TableReference::partial(output.as_str(), table.as_str()),
             &table,
             std::slice::from_ref(&dir),
+            tables,
         )
         .await?;
         names.push(format!("{output}.{table}"));
@@ -136,6 +145,7 @@ pub async fn register_workspace(
             datafusion::common::TableReference::bare(table.as_str()),
             &table,
             &dirs,
+            tables,
         )
         .await?;
         names.push(table);
@@ -228,7 +238,7 @@ mod tests {
         let manifest = dir.path().join("stages/a/MANIFEST.json");
         std::fs::create_dir_all(manifest.parent().unwrap()).unwrap();
         std::fs::write(&manifest, "{ not json").unwrap();
-        let e = register_workspace(&session(), &Workspace::new(dir.path()))
+        let e = register_workspace(&session(), &Workspace::new(dir.path()), &[])
             .await
             .unwrap_err();
         assert!(matches!(e, SqlError::Workspace(_)), "{e:?}");

@@ -59,7 +59,8 @@ pub struct PredictStage;
 impl StageKind for PredictStage {
     type Params = PredictParams;
     const KIND: &'static str = "predict";
-    const WRITES: &'static [&'static str] = &[Table::Predictions.name()];
+    const WRITES: &'static [grasp_engine::Output] =
+        &[grasp_engine::Output::Table(grasp_schema::PREDICTIONS)];
 
     /// Scenes (and splits, to select a subset) from its inputs; the checkpoint is a folder
     /// named in its params, from outside the pipeline.

@@ -326,8 +326,11 @@ pub struct Train;
 impl StageKind for Train {
     type Params = TrainParams;
     const KIND: &'static str = "train";
-    const WRITES: &'static [&'static str] =
-        &[Table::Metrics.name(), Table::Predictions.name(), CHECKPOINT];
+    const WRITES: &'static [grasp_engine::Output] = &[
+        grasp_engine::Output::Table(grasp_schema::METRICS),
+        grasp_engine::Output::Table(grasp_schema::PREDICTIONS),
+        grasp_engine::Output::Artifact(CHECKPOINT),
+    ];
 
     fn reads(&self, params: &TrainParams) -> Reads {
         train_reads(params)

@@ -1,24 +1,30 @@
 //! Closed-loop evaluation: run predicted rectangles as grasp trials and record the outcomes
 //! in the `executions` table.
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::BTreeMap;
 use std::path::Path;
-use std::sync::Arc;
 
-use arrow::datatypes::{DataType, Field, Schema};
+use arrow::datatypes::{DataType, Field};
 use arrow::record_batch::RecordBatch;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use grasp_schema::PredictionRecord;
+use grasp_schema::field as f;
+use grasp_schema::{PREDICTIONS, PredictionRecord, TableDef};
 
 use crate::catalog::SceneCatalog;
 use crate::gripper::{GripperDrive, GripperGeometry};
 use crate::label::{ImageGrasp, image_to_world};
 use crate::trial::{Protocol, TrialWorld};
 
-/// Name of the table (its folder in a stage output).
-pub const EXECUTIONS_TABLE: &str = "executions";
+/// The `executions` table, owned by this crate.
+pub const EXECUTIONS: TableDef = TableDef::new(
+    "executions",
+    "One row per executed prediction of an `execute` stage: the predicted rectangle run as a \
+     gripper trial on its (regenerated) simulated scene, with the physical outcome.",
+    env!("CARGO_PKG_NAME"),
+    executions_fields,
+);
 
 /// One row of `executions`: a predicted rectangle run as a trial.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -49,64 +55,11 @@ pub struct ExecutionRecord {
     pub steps: u32,
 }
 
-fn f(name: &str, data_type: DataType, nullable: bool, doc: &str) -> Field {
-    Field::new(name, data_type, nullable).with_metadata(HashMap::from([(
-        grasp_schema::META_DOC.to_owned(),
-        doc.to_owned(),
-    )]))
-}
-
-/// The Arrow schema of `executions`, with the schema version in its metadata.
-pub fn execute_schema() -> Arc<Schema> {
+fn executions_fields() -> Vec<Field> {
     use DataType::{Boolean, Float64, UInt32, Utf8};
-    let fields = vec![
-        f(
-            "run_id",
-            Utf8,
-            false,
-            "The prediction's training run (from predictions).",
-        ),
-        f("phase", Utf8, false, "The prediction's training phase."),
-        f("epoch", UInt32, false, "The prediction's epoch."),
-        f(
-            "checkpoint",
-            Utf8,
-            false,
-            "The checkpoint that made the prediction.",
-        ),
-        f(
-            "subset",
-            Utf8,
-            false,
-            "The split subset of the scene (train, val, test).",
-        ),
-        f(
-            "scene_id",
-            Utf8,
-            false,
-            "The scene the grasp was executed on.",
-        ),
-        f(
-            "x_px",
-            Float64,
-            false,
-            "Predicted rectangle centre column, pixels.",
-        ),
-        f(
-            "y_px",
-            Float64,
-            false,
-            "Predicted rectangle centre row, pixels.",
-        ),
-        f("width_px", Float64, false, "Predicted opening, pixels."),
-        f("jaw_px", Float64, false, "Predicted jaw size, pixels."),
-        f(
-            "theta_rad",
-            Float64,
-            false,
-            "Predicted angle, radians, counter-clockwise on screen, [−π/2, π/2).",
-        ),
-        f("score", Float64, true, "The prediction's score, if any."),
+    // Every column of the executed prediction, then the trial's.
+    let mut v = PREDICTIONS.fields();
+    v.extend([
         f(
             "executed",
             Boolean,
@@ -163,18 +116,8 @@ pub fn execute_schema() -> Arc<Schema> {
             "Rise of the object's centre of mass over its settled height at the end, metres.",
         ),
         f("steps", UInt32, false, "Physics steps of the trial."),
-    ];
-    let metadata = HashMap::from([
-        (
-            grasp_schema::META_SCHEMA_VERSION.to_owned(),
-            grasp_schema::SCHEMA_VERSION.to_string(),
-        ),
-        (
-            grasp_schema::META_TABLE.to_owned(),
-            EXECUTIONS_TABLE.to_owned(),
-        ),
     ]);
-    Arc::new(Schema::new_with_metadata(fields, metadata))
+    v
 }
 
 /// Why the table could not be written.
@@ -193,17 +136,20 @@ fn terr(path: &Path, e: &grasp_io::IoError) -> ExecuteError {
 
 /// Rows → a batch with the canonical schema.
 pub fn executions_batch(rows: &[ExecutionRecord]) -> Result<RecordBatch, arrow::error::ArrowError> {
-    grasp_io::stage_table::rows_to_batch(execute_schema(), rows)
+    grasp_io::stage_table::rows_to_batch(EXECUTIONS.schema(), rows)
 }
 
-/// Writes `rows` as one Parquet file.
-pub fn write_executions(path: &Path, rows: &[ExecutionRecord]) -> Result<(), ExecuteError> {
-    grasp_io::stage_table::write_rows(path, execute_schema(), rows).map_err(|e| terr(path, &e))
+/// Writes `rows` into an `executions` folder (outside a stage; a stage writes through
+/// `ctx.writer(EXECUTIONS)`).
+pub fn write_executions(dir: &Path, rows: &[ExecutionRecord]) -> Result<(), ExecuteError> {
+    grasp_io::stage_table::write_rows(dir, EXECUTIONS, rows)
+        .map(drop)
+        .map_err(|e| terr(dir, &e))
 }
 
 /// Reads every Parquet file of an `executions` folder, in file-name order.
 pub fn read_executions(dir: &Path) -> Result<Vec<ExecutionRecord>, ExecuteError> {
-    grasp_io::stage_table::read_rows(dir).map_err(|e| terr(dir, &e))
+    grasp_io::stage_table::read_rows(dir, EXECUTIONS).map_err(|e| terr(dir, &e))
 }
 
 fn not_run(p: &PredictionRecord, why: String) -> ExecutionRecord {
@@ -345,7 +291,7 @@ mod tests {
 
     #[test]
     fn every_field_has_a_doc_and_rows_round_trip() {
-        for fld in execute_schema().fields() {
+        for fld in EXECUTIONS.schema().fields() {
             assert!(
                 fld.metadata().contains_key(grasp_schema::META_DOC),
                 "{}",
@@ -368,8 +314,7 @@ mod tests {
         };
         let rows = vec![not_run(&p, "why".into()), base(&p, None)];
         let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("part-00000.parquet");
-        write_executions(&path, &rows).unwrap();
+        write_executions(dir.path(), &rows).unwrap();
         assert_eq!(read_executions(dir.path()).unwrap(), rows);
     }
 }

@@ -23,7 +23,7 @@
 //! - [`catalog`]: scenes are **regenerated** from the `simulate` stage's params and index
 //!   (deterministic), not stored as physics.
 //! - [`execute`]: closed-loop evaluation of a `predictions` table ([`execute::execute`],
-//!   the `executions` table of [`execute::execute_schema`]).
+//!   the `executions` table of [`execute::EXECUTIONS`]).
 //! - [`record`]: debug recording of a trial as PNG frames from an oblique camera.
 //! - [`stage`]: the `label` and `execute` stage kinds.
 //! - [`bench`]: trials per second for `grasp bench trials`.
@@ -70,5 +70,5 @@ pub mod stage;
 pub mod trial;
 
 pub use bench::{TrialsBench, bench_trials};
-pub use execute::{ExecutionRecord, execute, execute_schema};
+pub use execute::{EXECUTIONS, ExecutionRecord, execute};
 pub use stage::{ExecuteStage, LabelStage};

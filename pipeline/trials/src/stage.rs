@@ -8,12 +8,14 @@ use grasp_schema::{GraspRecord, PredictionRecord, Table};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::catalog::{SceneCatalog, has_objects_table, read_object_models};
-use crate::execute::{EXECUTIONS_TABLE, execute, write_executions};
+use crate::catalog::SceneCatalog;
+use crate::execute::{EXECUTIONS, execute};
 use crate::gripper::{GripperDrive, GripperGeometry, GripperSpec};
 use crate::label::{ImageGrasp, Sampling, label_scene};
 use crate::record::{RecordSpec, record_trial};
 use crate::trial::{Protocol, TrialWorld};
+use grasp_sim::objects_table::{OBJECTS, input_objects};
+use grasp_sim::recipe::{SCENE_RECIPE, has_recipe};
 
 fn boxed(e: impl std::error::Error + Send + Sync + 'static) -> StageError {
     StageError::Other(Box::new(e))
@@ -103,22 +105,26 @@ impl Default for LabelParams {
     }
 }
 
-/// The `simulate` input and the object models the trial stages need.
+/// The `simulate` input (the first with a scene recipe) and the object models the trial
+/// stages need (from their `objects` inputs).
 fn catalog(
     ctx: &StageContext,
 ) -> Result<(SceneCatalog, &InputOutput, HashSet<String>), StageError> {
     let sim = ctx
         .inputs
         .iter()
-        .find(|i| i.kind == "simulate")
-        .ok_or_else(|| StageError::msg("no input is a simulate stage"))?;
-    let mut extra = Vec::new();
-    for i in &ctx.inputs {
-        if has_objects_table(&i.manifest, &i.dir) {
-            extra.extend(read_object_models(&i.stage, &i.dir).map_err(boxed)?);
-        }
-    }
-    let cat = SceneCatalog::from_input(sim, extra, &ctx.base_dir).map_err(boxed)?;
+        .find(|i| has_recipe(&i.manifest))
+        .ok_or_else(|| {
+            StageError::msg(format!(
+                "no input has a scene recipe (`{SCENE_RECIPE}`, written by a simulate stage)"
+            ))
+        })?;
+    let objects: Vec<_> = input_objects(&ctx.inputs)
+        .map_err(boxed)?
+        .into_iter()
+        .map(|(m, _)| m)
+        .collect();
+    let cat = SceneCatalog::from_input(sim, &objects, &ctx.base_dir).map_err(boxed)?;
     // Every scene the simulate stage wrote must be regenerable: an id the catalog does not
     // know means the object models differ from the ones the simulate stage used (e.g. its
     // objects input was not found and the default tube stood in), so fail loudly instead of
@@ -136,8 +142,8 @@ fn catalog(
             missing.sort();
             let objects: Vec<&str> = cat.objects.iter().map(|o| o.object_id.as_str()).collect();
             return Err(StageError::msg(format!(
-                "{} of the {} scenes of `{}` cannot be regenerated from its params with the \
-                 objects [{}] (first: {}); are the simulate stage's objects among the inputs?",
+                "{} of the {} scenes of `{}` cannot be regenerated from its scene recipe with the \
+                 objects [{}] (first: {})",
                 missing.len(),
                 present.len(),
                 sim.stage,
@@ -147,16 +153,6 @@ fn catalog(
         }
     }
     Ok((cat, sim, present))
-}
-
-fn check_inputs(inputs: &BTreeMap<String, String>, what: &str) -> Result<(), String> {
-    if inputs.values().any(|k| k == "simulate") {
-        Ok(())
-    } else {
-        Err(format!(
-            "a {what} stage needs a simulate stage among its inputs"
-        ))
-    }
 }
 
 /// Labels simulated scenes by Monte-Carlo grasp trials.
@@ -175,14 +171,16 @@ impl StageKind for LabelStage {
     const KIND: &'static str = "label";
     /// Grasps only: the scenes are the `simulate` stage's, read from it (no stage republishes
     /// another's table).
-    const WRITES: &'static [&'static str] = &[Table::Grasps.name()];
+    const WRITES: &'static [grasp_engine::Output] =
+        &[grasp_engine::Output::Table(grasp_schema::GRASPS)];
 
     /// The scenes of a `simulate` input (it regenerates them), object models when an input
     /// has them.
     fn reads(&self, _params: &Self::Params) -> grasp_engine::Reads {
         grasp_engine::Reads::new()
             .required(Table::Scenes.name())
-            .optional(grasp_sim::objects_table::OBJECTS_TABLE)
+            .required(SCENE_RECIPE)
+            .optional(OBJECTS.name)
     }
 
     fn describe(&self) -> &'static str {
@@ -193,8 +191,7 @@ impl StageKind for LabelStage {
         true
     }
 
-    fn validate(&self, p: &LabelParams, inputs: &BTreeMap<String, String>) -> Result<(), String> {
-        check_inputs(inputs, "label")?;
+    fn validate(&self, p: &LabelParams, _inputs: &BTreeMap<String, String>) -> Result<(), String> {
         p.sampling.validate()?;
         p.protocol.validate()?;
         if let GripperSpec::Custom(g) = &p.gripper {
@@ -435,13 +432,15 @@ pub struct ExecuteStage;
 impl StageKind for ExecuteStage {
     type Params = ExecuteParams;
     const KIND: &'static str = "execute";
-    const WRITES: &'static [&'static str] = &[EXECUTIONS_TABLE];
+    const WRITES: &'static [grasp_engine::Output] =
+        &[grasp_engine::Output::Table(crate::execute::EXECUTIONS)];
 
     fn reads(&self, _params: &Self::Params) -> grasp_engine::Reads {
         grasp_engine::Reads::new()
             .required(Table::Predictions.name())
             .required(Table::Scenes.name())
-            .optional(grasp_sim::objects_table::OBJECTS_TABLE)
+            .required(SCENE_RECIPE)
+            .optional(OBJECTS.name)
     }
 
     fn describe(&self) -> &'static str {
@@ -452,8 +451,11 @@ impl StageKind for ExecuteStage {
         true
     }
 
-    fn validate(&self, p: &ExecuteParams, inputs: &BTreeMap<String, String>) -> Result<(), String> {
-        check_inputs(inputs, "execute")?;
+    fn validate(
+        &self,
+        p: &ExecuteParams,
+        _inputs: &BTreeMap<String, String>,
+    ) -> Result<(), String> {
         p.protocol.validate()?;
         if let GripperSpec::Custom(g) = &p.gripper {
             g.validate()?;
@@ -507,15 +509,9 @@ impl StageKind for ExecuteStage {
             .build()
             .map_err(|e| StageError::msg(format!("thread pool: {e}")))?;
         let rows = pool.install(|| execute(&preds, &cat, geometry, p.drive, &p.protocol));
-        let name = match ctx.shard {
-            Some(s) => format!(
-                "{EXECUTIONS_TABLE}/part-shard-{:04}-of-{:04}.parquet",
-                s.index, s.count
-            ),
-            None => format!("{EXECUTIONS_TABLE}/part-00000.parquet"),
-        };
-        let path = ctx.out_path(name)?;
-        write_executions(&path, &rows).map_err(boxed)?;
+        let mut writer = ctx.writer(EXECUTIONS)?;
+        writer.write_rows(&rows)?;
+        writer.finish()?;
         let run = rows.iter().filter(|r| r.executed).count();
         let ok = rows.iter().filter(|r| r.success).count();
         ctx.info(format!(

@@ -17,7 +17,8 @@ struct FakePredict;
 impl StageKind for FakePredict {
     type Params = serde_json::Value;
     const KIND: &'static str = "fake_predict";
-    const WRITES: &'static [&'static str] = &[Table::Predictions.name()];
+    const WRITES: &'static [grasp_engine::Output] =
+        &[grasp_engine::Output::Table(grasp_schema::PREDICTIONS)];
     fn reads(&self, _: &Self::Params) -> grasp_engine::Reads {
         grasp_engine::Reads::new().required(Table::Grasps.name())
     }
@@ -148,8 +149,7 @@ fn label_is_deterministic_across_threads_and_regenerates_the_simulated_scenes() 
         manifest: ms.clone(),
         dir: pa.workspace.output_dir("sim").join(&ms.version),
     };
-    let cat =
-        grasp_trials::catalog::SceneCatalog::from_input(&input, Vec::new(), &pa.base_dir).unwrap();
+    let cat = grasp_trials::catalog::SceneCatalog::from_input(&input, &[], &pa.base_dir).unwrap();
     assert_eq!(sim.len(), 3);
     for row in &sim {
         let i = cat.index_of(&row.scene_id).unwrap();
@@ -236,8 +236,8 @@ fn sample_banana() -> Option<std::path::PathBuf> {
 /// Regression: the `objects` stage lists its table under the manifest's `files`, not its
 /// `tables`, so the trial stages did not find it and regenerated every scene with the default
 /// tube: only the scenes of the first object (`tube_000`) matched and were labelled. Every
-/// simulated scene, tubes and meshes, must be labelled, whether the objects stage is among
-/// the label stage's inputs or only the simulate stage's.
+/// simulated scene, tubes and meshes, must be labelled; a label stage without the objects
+/// stage among its inputs fails, naming the stage to add.
 #[test]
 fn every_simulated_scene_of_every_object_is_labelled() {
     let dir = tempfile::tempdir().unwrap();
@@ -286,11 +286,15 @@ stages:
         quiet: true,
         ..RunOptions::default()
     };
-    let s = grasp_engine::run(&plan, &opts).unwrap();
-    assert!(
-        s.stages.iter().all(|st| st.outcome == StageOutcome::Done),
-        "{:?}",
-        s.stages
+    // `label_via_sim` lacks the objects the scenes were made of: the arrow from `objects` is
+    // a table among its inputs or nothing (no stage looks into another's inputs).
+    let e = grasp_engine::run(&plan, &opts).unwrap_err().to_string();
+    assert_eq!(
+        e,
+        "stages failed: label_via_sim: the scenes of `sim` use object `tube_000` \
+         (tube:length_m=0.12,diameter_m=0.02,wall_m=solid,caps=Both, scale 1) from the objects \
+         table of `objects`, but no input of this stage has it in an `objects` table: add \
+         `objects` to its inputs"
     );
     let read = |stage: &str, table: &str| {
         let m = plan.workspace.read_manifest(stage).unwrap().unwrap();
@@ -307,7 +311,13 @@ stages:
     assert_eq!(objects, expected, "every object has a simulated scene");
     let mut sim_ids: Vec<&str> = sim.iter().map(|s| s.scene_id.as_str()).collect();
     sim_ids.sort_unstable();
-    for stage in ["label", "label_via_sim"] {
+    assert!(
+        plan.workspace
+            .read_manifest("label_via_sim")
+            .unwrap()
+            .is_none()
+    );
+    for stage in ["label"] {
         let grasps: Vec<GraspRecord> = grasp_io::read_records(&read(stage, "grasps")).unwrap();
         let mut ids: Vec<&str> = grasps.iter().map(|g| g.scene_id.as_str()).collect();
         ids.sort_unstable();
@@ -318,4 +328,85 @@ stages:
             assert_eq!(n, 2, "{stage}: scene {id} has its trials");
         }
     }
+}
+
+/// `label` and `execute` take what they need from declared outputs only (the simulate stage's
+/// scene recipe and tables, no workspace paths): a workspace moved to another folder after
+/// `simulate` committed still labels and executes, with the rows of an unmoved run.
+#[test]
+fn a_moved_workspace_still_labels_and_executes() {
+    let stages = format!(
+        "{}  predict:
+    kind: fake_predict
+    inputs: [label]
+  execute:
+    kind: execute
+    inputs: [sim, predict]
+",
+        label_yaml(1)
+    );
+    let root = tempfile::tempdir().unwrap();
+    let (first, moved) = (root.path().join("first"), root.path().join("moved"));
+    std::fs::create_dir_all(&first).unwrap();
+    run(&first, "");
+    std::fs::rename(&first, &moved).unwrap();
+    let path = moved.join("pipeline.yaml");
+    std::fs::write(&path, format!("workspace: ws\nstages:\n{SIM}{stages}")).unwrap();
+    let plan = Plan::load(&path, &registry()).unwrap();
+    let opts = RunOptions {
+        quiet: true,
+        ..RunOptions::default()
+    };
+    let s = grasp_engine::run(&plan, &opts).unwrap();
+    let outcome = |name: &str| {
+        s.stages
+            .iter()
+            .find(|st| st.stage == name)
+            .map(|st| st.outcome.clone())
+            .unwrap()
+    };
+    // The simulate output moved with the workspace and is still fresh.
+    assert_eq!(outcome("sim"), StageOutcome::Skipped);
+    for name in ["label", "predict", "execute"] {
+        assert_eq!(outcome(name), StageOutcome::Done, "{name}");
+    }
+    let unmoved = tempfile::tempdir().unwrap();
+    let reference = run(unmoved.path(), &stages);
+    for (stage, table) in [("label", "grasps"), ("execute", "executions")] {
+        assert_eq!(
+            table_bytes(&plan, stage, table),
+            table_bytes(&reference, stage, table),
+            "{stage}"
+        );
+    }
+    let m = plan.workspace.read_manifest("execute").unwrap().unwrap();
+    let rows = read_executions(&plan.workspace.table_dir("execute", &m, "executions")).unwrap();
+    assert_eq!(rows.len(), 3);
+    assert!(rows.iter().all(|r| r.executed), "{rows:?}");
+}
+
+/// A label stage whose simulate input used object models it cannot find among its own inputs
+/// fails with a message naming the object and the stage to add.
+#[test]
+fn a_label_stage_without_the_simulate_stages_objects_names_them() {
+    let recipe = grasp_sim::recipe::SceneRecipe {
+        recipe_version: grasp_sim::recipe::RECIPE_VERSION,
+        simulate: grasp_sim::scene::SceneSpec::default(),
+        objects: vec![grasp_sim::recipe::ObjectRef {
+            object_id: "ycb_banana".into(),
+            kind: grasp_sim::objects::ObjectKind::Mesh,
+            source_path: "ycb/011_banana/textured.obj".into(),
+            scale: 1.0,
+            origin: grasp_sim::recipe::ObjectOrigin::ObjectsTable {
+                stage: "objects".into(),
+            },
+        }],
+    };
+    let e = recipe.resolve_objects("sim", &[]).unwrap_err();
+    assert_eq!(
+        grasp_schema::error::chain(&e).to_string(),
+        "the scenes of `sim` use object `ycb_banana` (ycb/011_banana/textured.obj, scale 1) from \
+         the objects table of `objects`, but no input of this stage has it in an `objects` \
+         table: add `objects` to its inputs"
+    );
 }

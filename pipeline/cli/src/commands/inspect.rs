@@ -4,7 +4,7 @@ use std::io::Write;
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
-use grasp_schema::Table;
+use grasp_schema::TableDef;
 
 #[derive(Debug, clap::Args)]
 pub struct InspectArgs {
@@ -18,14 +18,15 @@ pub struct InspectArgs {
     pub rows: usize,
 }
 
-fn resolve(args: &InspectArgs) -> Result<(PathBuf, Table)> {
+fn resolve(args: &InspectArgs) -> Result<(PathBuf, TableDef)> {
+    let registry = crate::kinds::registry();
     let path = PathBuf::from(&args.table);
     if path.is_dir() {
         let name = path
             .file_name()
             .map(|n| n.to_string_lossy().into_owned())
             .unwrap_or_default();
-        let table = Table::from_name(&name).with_context(|| {
+        let table = registry.table(&name).with_context(|| {
             format!(
                 "{}: the folder name is not a table name (scenes, grasps, …)",
                 path.display()
@@ -38,7 +39,10 @@ fn resolve(args: &InspectArgs) -> Result<(PathBuf, Table)> {
         Some((s, t)) => (Some(s), t),
         None => (None, args.table.as_str()),
     };
-    let t = Table::from_name(table).with_context(|| format!("unknown table `{table}`"))?;
+    let t = registry.table(table).with_context(|| {
+        let names: Vec<_> = registry.tables().iter().map(|t| t.name).collect();
+        format!("unknown table `{table}` (tables: {})", names.join(", "))
+    })?;
     let found: Vec<_> = ws
         .committed_tables()?
         .into_iter()

@@ -19,45 +19,16 @@ pub struct SchemaArgs {
     pub check: Option<PathBuf>,
 }
 
-/// The tables that stage crates define beside the core six of `grasp-schema`.
-pub fn stage_tables() -> Vec<grasp_schema::StageTable> {
-    vec![
-        (
-            grasp_sim::objects_table::OBJECTS_TABLE,
-            grasp_sim::objects_table::OBJECTS_DOC,
-            grasp_sim::objects_table::objects_schema(),
-        ),
-        (
-            grasp_trials::execute::EXECUTIONS_TABLE,
-            "One row per executed prediction of an `execute` stage: the predicted rectangle run \
-             as a gripper trial on its (regenerated) simulated scene, with the physical outcome.",
-            grasp_trials::execute_schema(),
-        ),
-        (
-            grasp_search::TRIALS_TABLE,
-            grasp_search::TRIALS_DOC,
-            grasp_search::trials_schema(),
-        ),
-        (
-            grasp_eval::MATCHES,
-            grasp_eval::MATCHES_DOC,
-            grasp_eval::matches_schema(),
-        ),
-    ]
-}
-
-/// Every table's name and its `schemas/<table>.json` text: the core tables, then the stage tables.
+/// Every table's name and its `schemas/<table>.json` text, from the registry: the core tables,
+/// then the stage tables.
 fn table_files() -> Vec<(String, String)> {
-    let core = Table::ALL
+    let registry = crate::kinds::registry();
+    Table::ALL
         .iter()
-        .map(|t| (t.name().to_owned(), grasp_schema::schema_json(*t)));
-    let stage = stage_tables().into_iter().map(|(name, doc, schema)| {
-        (
-            name.to_owned(),
-            grasp_schema::table_json(name, doc, &schema),
-        )
-    });
-    core.chain(stage).collect()
+        .map(|t| t.def())
+        .chain(registry.stage_tables())
+        .map(|t| (t.name.to_owned(), grasp_schema::schema_json(t)))
+        .collect()
 }
 
 /// Every generated file of the `schemas/` folder: (file name, contents).
@@ -68,7 +39,7 @@ pub fn generated_files() -> Vec<(String, String)> {
         .collect();
     files.push((
         "README.md".into(),
-        grasp_schema::readme_markdown_with(&stage_tables()),
+        grasp_schema::readme_markdown_with(&crate::kinds::registry().stage_tables()),
     ));
     let mut pipeline = serde_json::to_string_pretty(&grasp_engine::spec::pipeline_json_schema(
         &crate::kinds::registry(),

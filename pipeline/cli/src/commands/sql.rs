@@ -74,7 +74,12 @@ pub fn sql(args: &SqlArgs) -> Result<()> {
         .build()?;
     let batches = rt.block_on(async {
         let ctx = grasp_sql::session();
-        grasp_sql::register_workspace(&ctx, &grasp_io::Workspace::new(&args.workspace)).await?;
+        grasp_sql::register_workspace(
+            &ctx,
+            &grasp_io::Workspace::new(&args.workspace),
+            &crate::kinds::registry().tables(),
+        )
+        .await?;
         grasp_sql::query(&ctx, &query).await
     })?;
     write_batches(&batches, args.format, args.output.as_deref())
