@@ -1,8 +1,8 @@
 -- Dataset card: what each source contributes.
 --
--- Every scene counts once, however many stages publish it (the `label` stage writes the
--- scenes of `simulate` again, an augment stage its copies once): scenes are taken by distinct
--- scene_id, grasp rows by distinct content.
+-- Every scene counts once: each is published by the one stage that owns it (`simulate`,
+-- `ingest`, an augment stage for its copies), and scenes are taken by distinct scene_id, grasp
+-- rows by distinct content, so that a report listing the same data twice still counts it once.
 --
 -- Inputs: `scenes` and `grasps`. Output: one row per source with n_scenes (distinct
 -- scene_id), n_objects, n_labelled_scenes (scenes with at least one grasp row), n_grasps,

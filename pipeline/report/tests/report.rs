@@ -223,8 +223,8 @@ impl StageKind for FakeExecute {
     }
 }
 
-/// A stand-in for the label stage: publishes its input's scenes again (as `label` does with
-/// the scenes of `simulate`) and five trials per scene (`sim_trial`): four of the reference's
+/// A stand-in for the label stage: five trials per scene of its input (`sim_trial`; the scenes
+/// stay the input's, as `label` leaves them to `simulate`): four of the reference's
 /// random sampler, the first lifted, so the random-trial baseline is 25 %, and one antipodal
 /// proposal, not lifted, which the baseline leaves out (every sampler: 20 %).
 struct FakeLabel;
@@ -232,15 +232,13 @@ struct FakeLabel;
 impl StageKind for FakeLabel {
     type Params = FakeTrainParams;
     const KIND: &'static str = "fake_label";
-    const WRITES: &'static [grasp_engine::Output] = &[
-        grasp_engine::Output::Table(grasp_schema::SCENES),
-        grasp_engine::Output::Table(grasp_schema::GRASPS),
-    ];
+    const WRITES: &'static [grasp_engine::Output] =
+        &[grasp_engine::Output::Table(grasp_schema::GRASPS)];
     fn reads(&self, _: &Self::Params) -> grasp_engine::Reads {
-        grasp_engine::Reads::new()
+        grasp_engine::Reads::new().required(grasp_schema::SCENES.name)
     }
     fn describe(&self) -> &'static str {
-        "test: scenes again and trial grasps"
+        "test: trial grasps of its input's scenes"
     }
     fn run(&self, _: &FakeTrainParams, ctx: &StageContext) -> Result<(), StageError> {
         let mut scenes = Vec::new();
@@ -275,9 +273,6 @@ impl StageKind for FakeLabel {
                 })
             })
             .collect();
-        let mut w = ctx.writer(Table::Scenes)?;
-        w.write_records(&scenes)?;
-        w.finish()?;
         let mut w = ctx.writer(Table::Grasps)?;
         w.write_records(&trials)?;
         w.finish()?;
@@ -536,12 +531,47 @@ stages:
     assert_eq!(cells[0], "0", "n_images of cornell: {cells:?}");
     assert_ne!(cells[1], "0", "n_no_positive of cornell: {cells:?}");
     assert_eq!(cells[3], "NULL", "accuracy of cornell: {cells:?}");
-    // The dataset card counts the 18 Jacquard views once, although the label stage publishes
-    // them again, and its grasps count once each: 2172 dataset rectangles + 5 trials a view.
-    assert!(
-        html.contains("<td class=\"t\">jacquard</td><td>18</td>"),
-        "jacquard counted once"
-    );
+    // The dataset card's scene counts are the stages' own row counts: every scene is published
+    // by the one stage that owns it, and the union of the report's inputs has each scene once.
+    for source in ["jacquard", "cornell", "graspnet"] {
+        let m = plan.workspace.read_manifest(source).unwrap().unwrap();
+        let rows = m.tables["scenes"];
+        assert!(
+            html.contains(&format!("<td class=\"t\">{source}</td><td>{rows}</td>")),
+            "{source}: the card does not show its {rows} scenes"
+        );
+    }
+    assert!(html.contains("<td class=\"t\">jacquard</td><td>18</td>"));
+    let report_inputs: Vec<grasp_engine::InputOutput> = plan
+        .stages
+        .iter()
+        .find(|st| st.name == "report")
+        .expect("the report stage")
+        .inputs
+        .iter()
+        .map(|s| grasp_engine::InputOutput {
+            stage: s.clone(),
+            kind: String::new(),
+            dir: output_dir(&plan, s),
+            manifest: plan.workspace.read_manifest(s).unwrap().unwrap(),
+        })
+        .collect();
+    let (n, distinct) = tokio::runtime::Runtime::new().unwrap().block_on(async {
+        let (ctx, _) = grasp_eval::sql::session_for_inputs(&report_inputs, &tables())
+            .await
+            .unwrap();
+        let f = grasp_report::frame::Frame::new(
+            grasp_eval::sql::run_query(
+                &ctx,
+                "SELECT count(*) AS n, count(DISTINCT scene_id) AS d FROM scenes",
+            )
+            .await
+            .unwrap(),
+        );
+        (f.i64("n")[0], f.i64("d")[0])
+    });
+    assert_eq!(n, distinct, "a scene is published twice");
+    // Its grasps count once each: 2172 dataset rectangles + 5 trials a view.
     assert!(html.contains(&format!("<td>{}</td>", 2172 + 5 * 18)));
     // Overlays: other-run's tiles say that evaluate did not take it; their ground truth is drawn.
     assert!(html.contains("not scored because the evaluate stage did not take phase `full`"));
