@@ -168,7 +168,7 @@ impl StageContext {
 
     fn write_log(&self, level: &str, message: &dyn Display) {
         if let Ok(mut f) = self.log.lock() {
-            let _ = writeln!(f, "{} {level} {message}", crate::run::now_rfc3339());
+            let _ = writeln!(f, "{} {level} {message}", crate::lineage::now_rfc3339());
         }
     }
 

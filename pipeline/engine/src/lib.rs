@@ -20,9 +20,14 @@ pub mod contract;
 mod error;
 mod fingerprint;
 mod kind;
+mod lineage;
+mod lock;
+mod output;
 pub mod plan;
 pub mod run;
+mod shards;
 pub mod spec;
+mod staleness;
 pub mod status;
 
 pub use context::{InputOutput, Shard, StageContext};

@@ -1,16 +1,23 @@
-//! Running a plan: selection, parallel scheduling, atomic commits, lineage, shards, the lock.
+//! Running a plan: selection, parallel scheduling and atomic commits. The lock and clean-up
+//! ([`crate::lock`]), staleness ([`crate::staleness`]), output scanning and digests
+//! ([`crate::output`]), shard merges ([`crate::shards`]) and lineage ([`crate::lineage`]) are
+//! modules of their own.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::fs;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
-use std::time::{Instant, SystemTime, UNIX_EPOCH};
+use std::time::Instant;
 
-use grasp_io::{IoError, Manifest, TableWriter, Workspace, WriteOptions, list_parts, row_count};
+use grasp_io::Manifest;
 use grasp_schema::error::chain;
-use grasp_schema::{RunRecord, Table};
 use indicatif::{MultiProgress, ProgressDrawTarget};
 
+use crate::lineage::{now_us, record_lineage};
+use crate::lock::{clean_leftovers, lock};
+use crate::output::{content_digest, io_err, scan_output};
+use crate::shards::{complete_shards, merge_shards};
+use crate::staleness::staleness;
 use crate::{EngineError, InputOutput, Plan, PlannedStage, Shard, StageContext};
 
 /// What to run.
@@ -130,211 +137,8 @@ impl RunSummary {
     }
 }
 
-pub(crate) fn now_us() -> i64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map_or(0, |d| d.as_micros() as i64)
-}
-
-/// The current UTC time as RFC 3339 (for log lines), without a date-time dependency.
-pub(crate) fn now_rfc3339() -> String {
-    let us = now_us();
-    let secs = us.div_euclid(1_000_000);
-    let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
-    // Civil-from-days (Howard Hinnant's algorithm).
-    let z = days + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z.rem_euclid(146_097);
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = doy - (153 * mp + 2) / 5 + 1;
-    let m = if mp < 10 { mp + 3 } else { mp - 9 };
-    let y = yoe + era * 400 + i64::from(m <= 2);
-    format!(
-        "{y:04}-{m:02}-{d:02}T{:02}:{:02}:{:02}.{:03}Z",
-        rem / 3600,
-        rem % 3600 / 60,
-        rem % 60,
-        us.rem_euclid(1_000_000) / 1000
-    )
-}
-
 fn new_run_id() -> String {
     format!("{:013x}-{:x}", now_us(), std::process::id())
-}
-
-/// The workspace lock: exclusive for a plain run, shared between shard processes.
-struct WorkspaceLock {
-    _file: fs::File,
-}
-
-fn lock(workspace: &Workspace, shared: bool) -> Result<WorkspaceLock, EngineError> {
-    let path = workspace.lock_path();
-    fs::create_dir_all(path.parent().expect("lock parent"))
-        .map_err(IoError::io("creating folder", &path))?;
-    let mut file = fs::OpenOptions::new()
-        .read(true)
-        .write(true)
-        .create(true)
-        .truncate(false)
-        .open(&path)
-        .map_err(IoError::io("opening lock", &path))?;
-    let got = if shared {
-        file.try_lock_shared()
-    } else {
-        file.try_lock()
-    };
-    match got {
-        Ok(()) => {}
-        Err(fs::TryLockError::WouldBlock) => {
-            let holder = fs::read_to_string(&path).unwrap_or_default();
-            let holder = holder.trim();
-            return Err(EngineError::Locked {
-                workspace: workspace.root().to_owned(),
-                holder: if holder.is_empty() {
-                    String::new()
-                } else {
-                    format!(" ({holder})")
-                },
-            });
-        }
-        Err(fs::TryLockError::Error(e)) => return Err(IoError::io("locking", &path)(e).into()),
-    }
-    if !shared {
-        use std::io::{Seek, Write};
-        let _ = file.set_len(0);
-        let _ = file.seek(std::io::SeekFrom::Start(0));
-        let _ = write!(file, "pid {}", std::process::id());
-    }
-    Ok(WorkspaceLock { _file: file })
-}
-
-fn io_err(op: &'static str, path: &Path) -> impl FnOnce(std::io::Error) -> IoError {
-    IoError::io(op, path)
-}
-
-/// Removes what killed runs left behind: staging folders and uncommitted versions.
-fn clean_leftovers(plan: &Plan) -> Result<(), EngineError> {
-    let ws = &plan.workspace;
-    let staging = ws.staging_dir();
-    if staging.is_dir() {
-        fs::remove_dir_all(&staging).map_err(io_err("removing", &staging))?;
-    }
-    for stage in &plan.stages {
-        let dir = ws.output_dir(&stage.output);
-        let Ok(entries) = fs::read_dir(&dir) else {
-            continue;
-        };
-        let current = ws.read_manifest(&stage.output)?.map(|m| m.version);
-        for entry in entries.flatten() {
-            let name = entry.file_name().to_string_lossy().into_owned();
-            let is_version = name.starts_with("v-");
-            let is_tmp = name.starts_with('.');
-            if (is_version && current.as_deref() != Some(name.as_str())) || is_tmp {
-                let p = entry.path();
-                if p.is_dir() {
-                    fs::remove_dir_all(&p).map_err(io_err("removing", &p))?;
-                } else {
-                    fs::remove_file(&p).map_err(io_err("removing", &p))?;
-                }
-            }
-        }
-    }
-    Ok(())
-}
-
-/// Decides whether a stage must run, and why.
-pub(crate) fn staleness(plan: &Plan, stage: &PlannedStage) -> Result<Option<String>, EngineError> {
-    let Some(m) = plan.workspace.read_manifest(&stage.output)? else {
-        return Ok(Some("no committed output".into()));
-    };
-    // Inputs rerun since with other results (same fingerprint: `--force`, changed stage code).
-    let mut rerun = Vec::new();
-    for (input, read) in &m.input_digests {
-        let Some(up) = plan.stage(input) else {
-            continue;
-        };
-        if let Some(now) = plan.workspace.read_manifest(&up.output)?
-            && now.content_digest.as_ref().is_some_and(|d| d != read)
-        {
-            rerun.push(format!(
-                "input `{input}` was rerun with other results ({})",
-                now.version
-            ));
-        }
-    }
-    if m.fingerprint == stage.fingerprint {
-        return Ok((!rerun.is_empty()).then(|| rerun.join("; ")));
-    }
-    let mut why = Vec::new();
-    if m.kind != stage.kind.kind() {
-        why.push(format!("kind changed ({} → {})", m.kind, stage.kind.kind()));
-    }
-    if m.engine_version != crate::ENGINE_VERSION {
-        why.push(format!(
-            "engine version changed ({} → {})",
-            m.engine_version,
-            crate::ENGINE_VERSION
-        ));
-    }
-    let mut changed = Vec::new();
-    diff_json("", &m.params, &stage.params, &mut changed);
-    if !changed.is_empty() {
-        why.push(format!("params changed: {}", changed.join(", ")));
-    }
-    for (input, fp) in &stage.input_fingerprints {
-        match m.inputs.get(input) {
-            Some(old) if old == fp => {}
-            Some(_) => why.push(format!("input `{input}` changed")),
-            None => why.push(format!("new input `{input}`")),
-        }
-    }
-    for input in m.inputs.keys() {
-        if !stage.input_fingerprints.contains_key(input) {
-            why.push(format!("input `{input}` removed"));
-        }
-    }
-    if m.source_digest != stage.source_digest {
-        why.push("source files changed".into());
-    }
-    why.extend(rerun);
-    if why.is_empty() {
-        why.push("stage code version changed".into());
-    }
-    Ok(Some(why.join("; ")))
-}
-
-fn diff_json(
-    prefix: &str,
-    old: &serde_json::Value,
-    new: &serde_json::Value,
-    out: &mut Vec<String>,
-) {
-    use serde_json::Value;
-    match (old, new) {
-        (Value::Object(a), Value::Object(b)) => {
-            let keys: BTreeSet<&String> = a.keys().chain(b.keys()).collect();
-            for k in keys {
-                let p = if prefix.is_empty() {
-                    k.clone()
-                } else {
-                    format!("{prefix}.{k}")
-                };
-                match (a.get(k), b.get(k)) {
-                    (Some(x), Some(y)) => diff_json(&p, x, y, out),
-                    (None, Some(y)) => out.push(format!("{p} (new: {y})")),
-                    (Some(x), None) => out.push(format!("{p} (removed: {x})")),
-                    (None, None) => {}
-                }
-            }
-        }
-        (a, b) if a != b => out.push(format!(
-            "{} ({a} → {b})",
-            if prefix.is_empty() { "params" } else { prefix }
-        )),
-        _ => {}
-    }
 }
 
 /// Runs a plan. Returns the summary; an `Err` for stages that failed comes after every stage
@@ -600,73 +404,6 @@ fn execute(
     }
 }
 
-/// Tables (sub-folders with Parquet parts) and other files of an output folder.
-/// BLAKE3 over a committed version's files: each relative path, its length and its bytes, in
-/// path order, so equal outputs have equal digests whatever the run.
-fn content_digest(dir: &Path) -> Result<String, IoError> {
-    let mut files = Vec::new();
-    collect_files(dir, dir, &mut files);
-    files.sort();
-    let mut h = blake3::Hasher::new();
-    for rel in &files {
-        let path = dir.join(rel);
-        let mut file = fs::File::open(&path).map_err(io_err("reading", &path))?;
-        let len = file.metadata().map_err(io_err("reading", &path))?.len();
-        h.update(rel.as_bytes());
-        h.update(&[0]);
-        h.update(&len.to_le_bytes());
-        std::io::copy(&mut file, &mut h).map_err(io_err("reading", &path))?;
-    }
-    Ok(h.finalize().to_hex().to_string())
-}
-
-/// Tables are the folders of Parquet parts named after a table the stage's kind writes
-/// (`contract`); everything else is a file.
-/// The tables (any registered table's folder with parts, with its row count) and the other
-/// files of a stage's output folder.
-fn scan_output(
-    dir: &Path,
-    tables_known: &[grasp_schema::TableDef],
-) -> Result<(BTreeMap<String, u64>, Vec<String>), IoError> {
-    let mut tables = BTreeMap::new();
-    let mut files = Vec::new();
-    let Ok(entries) = fs::read_dir(dir) else {
-        return Ok((tables, files));
-    };
-    let mut entries: Vec<_> = entries.flatten().collect();
-    entries.sort_by_key(fs::DirEntry::file_name);
-    for entry in entries {
-        let path = entry.path();
-        let name = entry.file_name().to_string_lossy().into_owned();
-        if path.is_dir()
-            && tables_known.iter().any(|t| t.name == name)
-            && !list_parts(&path)?.is_empty()
-        {
-            tables.insert(name, row_count(&path)?);
-        } else {
-            collect_files(dir, &path, &mut files);
-        }
-    }
-    Ok((tables, files))
-}
-
-fn collect_files(root: &Path, path: &Path, out: &mut Vec<String>) {
-    if path.is_dir() {
-        let mut entries: Vec<_> = fs::read_dir(path)
-            .into_iter()
-            .flatten()
-            .flatten()
-            .map(|e| e.path())
-            .collect();
-        entries.sort();
-        for p in entries {
-            collect_files(root, &p, out);
-        }
-    } else if let Ok(rel) = path.strip_prefix(root) {
-        out.push(rel.display().to_string());
-    }
-}
-
 type Executed = (BTreeMap<String, u64>, bool);
 
 fn execute_inner(
@@ -815,110 +552,4 @@ fn execute_inner(
         let _ = fs::remove_dir_all(out_dir.join("shards"));
     }
     Ok((tables, false))
-}
-
-/// `Some((N, present shard indices))` when shard outputs of this fingerprint exist.
-fn complete_shards(root: &Path) -> Option<(usize, BTreeSet<usize>)> {
-    let Ok(entries) = fs::read_dir(root) else {
-        return None;
-    };
-    let mut count = None;
-    let mut present = BTreeSet::new();
-    for entry in entries.flatten() {
-        let name = entry.file_name().to_string_lossy().into_owned();
-        if name.starts_with('.') {
-            continue;
-        }
-        if let Some((i, n)) = name.split_once("-of-")
-            && let (Ok(i), Ok(n)) = (i.parse::<usize>(), n.parse::<usize>())
-        {
-            if count.is_some_and(|c| c != n) {
-                // Shards of different N for one fingerprint: keep the most recent N's set only.
-                continue;
-            }
-            count = Some(n);
-            present.insert(i);
-        }
-    }
-    count.map(|c| (c, present))
-}
-
-fn merge_shards(root: &Path, count: usize, staging: &Path) -> Result<(), IoError> {
-    for index in 0..count {
-        let dir = root.join(Shard { index, count }.dir_name());
-        for entry in fs::read_dir(&dir)
-            .map_err(io_err("listing", &dir))?
-            .flatten()
-        {
-            let src = entry.path();
-            let dst_dir = staging.join(entry.file_name());
-            if src.is_dir() {
-                fs::create_dir_all(&dst_dir).map_err(io_err("creating folder", &dst_dir))?;
-                for part in fs::read_dir(&src)
-                    .map_err(io_err("listing", &src))?
-                    .flatten()
-                {
-                    let dst = dst_dir.join(part.file_name());
-                    fs::rename(part.path(), &dst).map_err(io_err("moving", &dst))?;
-                }
-            } else {
-                let dst = staging.join(format!(
-                    "shard-{index:04}-{}",
-                    entry.file_name().to_string_lossy()
-                ));
-                fs::rename(&src, &dst).map_err(io_err("moving", &dst))?;
-            }
-        }
-    }
-    Ok(())
-}
-
-#[allow(clippy::too_many_arguments)]
-fn record_lineage(
-    plan: &Plan,
-    stage: &PlannedStage,
-    run_id: &str,
-    outcome: &str,
-    error: Option<String>,
-    rows: &BTreeMap<String, u64>,
-    started_at: i64,
-    ended_at: i64,
-    shard: Option<Shard>,
-    lock: &Mutex<()>,
-) -> Result<(), EngineError> {
-    let _guard = lock
-        .lock()
-        .map_err(|_| EngineError::Selection("lineage lock poisoned".into()))?;
-    let record = RunRecord {
-        run_id: run_id.to_owned(),
-        pipeline: plan.path.display().to_string(),
-        stage: stage.name.clone(),
-        kind: stage.kind.kind().to_owned(),
-        fingerprint: stage.fingerprint.clone(),
-        params_json: crate::fingerprint::canonical_json(&stage.params),
-        inputs_json: serde_json::to_string(&stage.input_fingerprints).expect("json"),
-        output_rows_json: serde_json::to_string(rows).expect("json"),
-        started_at,
-        ended_at,
-        outcome: outcome.to_owned(),
-        error,
-        log_path: PathBuf::from("logs")
-            .join(&stage.name)
-            .join(format!("{run_id}.log"))
-            .display()
-            .to_string(),
-        shard: shard.map(|s| s.to_string()),
-    };
-    let options = WriteOptions {
-        part_prefix: format!(
-            "{run_id}-{}-{}-",
-            stage.name,
-            shard.map_or("all".into(), |s| s.dir_name())
-        ),
-        ..WriteOptions::default()
-    };
-    let mut w = TableWriter::create(plan.workspace.runs_dir(), Table::Runs, options)?;
-    w.write_records(&[record])?;
-    w.finish()?;
-    Ok(())
 }

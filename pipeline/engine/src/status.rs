@@ -17,7 +17,7 @@ pub fn status(plan: &Plan) -> Result<Vec<(String, String, StageStatus)>, EngineE
         let s = if plan.workspace.read_manifest(&stage.output)?.is_none() {
             StageStatus::Missing
         } else {
-            match crate::run::staleness(plan, stage)? {
+            match crate::staleness::staleness(plan, stage)? {
                 None => StageStatus::Fresh,
                 Some(why) => StageStatus::Stale(why),
             }
