@@ -156,7 +156,13 @@ fn the_mars_dem_becomes_a_scale_model_and_a_tube_settles_on_it() {
         .scene
         .terrain
         .height_at(f64::from(p.x), f64::from(p.y));
-    assert!((f64::from(p.z) - ground_z) < 0.03, "resting on the terrain");
+    // Resting on it, from both sides: the 2 cm tube's axis about its radius above the ground
+    // (neither floating nor sunk in).
+    let above = f64::from(p.z) - ground_z;
+    assert!(
+        (0.005..0.03).contains(&above),
+        "resting on the terrain: axis {above} m above it"
+    );
     assert_eq!(s.env.terrain, "dem:mars_dtm.npy");
 }
 

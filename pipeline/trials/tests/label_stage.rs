@@ -224,7 +224,10 @@ fn manual_mode_records_frames_and_execute_runs_predictions() {
         .iter()
         .filter(|r| labels[&r.scene_id] == r.success)
         .count();
-    assert!(same >= 2, "{same} of 3 executions reproduce their label");
+    assert_eq!(
+        same, 3,
+        "{same} of 3 executions reproduce their label: {ex:?}"
+    );
 }
 
 fn sample_banana() -> Option<std::path::PathBuf> {
