@@ -399,6 +399,27 @@ pub enum SceneError {
     },
 }
 
+impl SceneError {
+    /// The kind of failure, for the stage's per-object summary.
+    pub fn reason(&self) -> &'static str {
+        match self {
+            SceneError::Settle {
+                error: SettleError::NotSettled { .. },
+                ..
+            } => "did not settle",
+            SceneError::Settle {
+                error: SettleError::FellOff { .. },
+                ..
+            } => "fell off the ground",
+            SceneError::Settle {
+                error: SettleError::NonFinite { .. },
+                ..
+            } => "non-finite physics",
+            SceneError::LeftView { .. } => "left the view",
+        }
+    }
+}
+
 /// A settled, rendered scene.
 #[derive(Debug)]
 pub struct SimScene {
@@ -714,5 +735,28 @@ mod tests {
             grasp_schema::error::chain(&e).to_string(),
             "scene 3: the physics became non-finite after 5 steps"
         );
+        assert_eq!(e.reason(), "non-finite physics");
+    }
+
+    /// The stage's summary groups failures by object and reason (regression: its warning was the
+    /// error's own message, "scene 3", without the cause).
+    #[test]
+    fn failures_have_a_reason_per_kind() {
+        let fell = SceneError::Settle {
+            index: 1,
+            error: SettleError::FellOff {
+                object_id: "tube_000".into(),
+                z_m: -0.57,
+                steps: 900,
+            },
+        };
+        assert_eq!(fell.reason(), "fell off the ground");
+        let left = SceneError::LeftView {
+            index: 2,
+            object_id: "tube_000".into(),
+            visible_px: 3,
+            at_border: true,
+        };
+        assert_eq!(left.reason(), "left the view");
     }
 }

@@ -492,27 +492,36 @@ impl StageKind for SimulateStage {
         let bar = ctx.progress(indices.len() as u64, "scenes");
         let mut w = ctx.writer(Table::Scenes)?;
         let (mut made, mut failed) = (0usize, Vec::new());
+        let mut failures: BTreeMap<(String, &'static str), usize> = BTreeMap::new();
         let chunk = (pool.current_num_threads() * 4).max(8);
         for part in indices.chunks(chunk) {
-            let results: Vec<Result<SceneRecord, String>> = pool.install(|| {
-                part.par_iter()
-                    .map(|&i| {
-                        let object = &objects[(i % objects.len() as u64) as usize];
-                        let r = generate_scene(p, &terrain, object, p.seed, i)
-                            .map(|s| s.record(&object.source_path))
-                            .map_err(|e| e.to_string());
-                        bar.inc(1);
-                        r
-                    })
-                    .collect()
-            });
+            let results: Vec<Result<SceneRecord, (String, &'static str, String)>> =
+                pool.install(|| {
+                    part.par_iter()
+                        .map(|&i| {
+                            let object = &objects[(i % objects.len() as u64) as usize];
+                            let r = generate_scene(p, &terrain, object, p.seed, i)
+                                .map(|s| s.record(&object.source_path))
+                                .map_err(|e| {
+                                    (
+                                        object.object_id.clone(),
+                                        e.reason(),
+                                        grasp_schema::error::chain(&e).to_string(),
+                                    )
+                                });
+                            bar.inc(1);
+                            r
+                        })
+                        .collect()
+                });
             let mut rows = Vec::with_capacity(results.len());
             for r in results {
                 match r {
                     Ok(row) => rows.push(row),
-                    Err(e) => {
-                        ctx.warn(format!("scene failed: {e}"));
-                        failed.push(e);
+                    Err((object_id, reason, message)) => {
+                        ctx.warn(format!("scene failed: {message}"));
+                        *failures.entry((object_id, reason)).or_insert(0usize) += 1;
+                        failed.push(message);
                     }
                 }
             }
@@ -522,6 +531,15 @@ impl StageKind for SimulateStage {
         bar.finish_and_clear();
         w.finish()?;
         ctx.info(format!("made {made} scenes, {} failed", failed.len()));
+        if !failures.is_empty() {
+            // Which objects are lost, and why: a lost scene biases the sample (round objects
+            // roll away more often than boxes).
+            let summary: Vec<String> = failures
+                .iter()
+                .map(|((object, reason), n)| format!("{object}: {n} {reason}"))
+                .collect();
+            ctx.warn(format!("failed scenes per object: {}", summary.join("; ")));
+        }
         if made == 0 && !indices.is_empty() {
             return Err(StageError::msg(format!(
                 "every scene failed; first: {}",
