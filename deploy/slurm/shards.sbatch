@@ -20,9 +20,9 @@
 #SBATCH --cpus-per-task=2
 #SBATCH --output=grasp-shard-%A_%a.log
 set -euo pipefail
-: "${PIPELINE:?set PIPELINE to the pipeline file}"
 : "${SLURM_ARRAY_TASK_ID:?submit as an array: sbatch --array=0-(N-1)}"
-count=${SLURM_ARRAY_TASK_COUNT:-$((SLURM_ARRAY_TASK_MAX + 1))}
 export RAYON_NUM_THREADS=${SLURM_CPUS_PER_TASK:-2}
-# shellcheck disable=SC2086 # GRASP_ARGS is a list of arguments.
-exec "${GRASP:-grasp}" run "$PIPELINE" --shard "$SLURM_ARRAY_TASK_ID/$count" --quiet ${GRASP_ARGS:-}
+# Slurm runs a copy of this script from its spool folder: find deploy/shard.sh from the folder
+# the job was submitted in (SLURM_SUBMIT_DIR, the repository root in the commands above).
+here=${GRASP_DEPLOY:-${SLURM_SUBMIT_DIR:-$(dirname "$0")/../..}/deploy}
+exec bash "$here/shard.sh"
