@@ -123,6 +123,7 @@ fn grasp(scene_id: &str, i: u32) -> GraspRecord {
             steps: 120,
             seed: 9,
             sampler: "antipodal".to_owned(),
+            simulated_to: "lift".to_owned(),
         }),
     }
 }

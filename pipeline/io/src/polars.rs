@@ -273,6 +273,7 @@ mod tests {
                 steps: 240,
                 seed: 42,
                 sampler: "reference".into(),
+                simulated_to: "end".into(),
             }),
         }
     }

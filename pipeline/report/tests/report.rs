@@ -213,6 +213,7 @@ impl StageKind for FakeExecute {
                     contact_right: success,
                     lifted_height_m: if success { 0.1 } else { 0.0 },
                     steps: 480,
+                    simulated_to: executed.then(|| "end".into()),
                 });
             }
         }
@@ -269,6 +270,7 @@ impl StageKind for FakeLabel {
                         seed: u64::from(k),
                         // The last trial of each scene is an antipodal proposal: no baseline.
                         sampler: if k == 4 { "antipodal" } else { "reference" }.into(),
+                        simulated_to: if k == 0 { "end" } else { "close" }.into(),
                     }),
                 })
             })

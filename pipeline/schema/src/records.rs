@@ -159,6 +159,9 @@ pub struct TrialDetails {
     pub seed: u64,
     /// `reference`, `antipodal` or `manual`: how the grasp was drawn.
     pub sampler: String,
+    /// `end`, or the phase a decided-outcome shortcut ended the trial in (`descent`, `close`,
+    /// `lift`, `hold`): the lift and the contacts are measured there.
+    pub simulated_to: String,
 }
 
 /// One row of `grasps`.

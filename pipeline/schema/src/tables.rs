@@ -213,6 +213,12 @@ pub(crate) fn trial_type() -> DataType {
             false,
             "How the trial's grasp was drawn: reference (the reference's random width, pixel and yaw), antipodal (a proposal across the object's local width, centred on it), manual.",
         ),
+        f(
+            "simulated_to",
+            DataType::Utf8,
+            false,
+            "How far the trial was simulated: end (every step of every phase), or the phase a decided-outcome shortcut ended it in: descent (the pads came down on top of the object), close (shut on nothing), lift or hold (the object fell out of reach). lifted_height_m and the contact flags are measured there, not at the end of the hold.",
+        ),
     ]))
 }
 

@@ -82,6 +82,7 @@ fn grasps_runs_splits_round_trip() {
                 steps: 490,
                 seed: 9,
                 sampler: "antipodal".into(),
+                simulated_to: "end".into(),
             }),
         },
     ];

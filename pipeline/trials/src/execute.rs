@@ -53,6 +53,9 @@ pub struct ExecutionRecord {
     pub contact_right: bool,
     pub lifted_height_m: f64,
     pub steps: u32,
+    /// How far the trial was simulated (`end`, `descent`, `close`, `lift`, `hold`); NULL
+    /// when it did not run.
+    pub simulated_to: Option<String>,
 }
 
 fn executions_fields() -> Vec<Field> {
@@ -116,6 +119,12 @@ fn executions_fields() -> Vec<Field> {
             "Rise of the object's centre of mass over its settled height at the end, metres.",
         ),
         f("steps", UInt32, false, "Physics steps of the trial."),
+        f(
+            "simulated_to",
+            Utf8,
+            true,
+            "How far the trial was simulated: end (every step), or the phase a decided-outcome shortcut ended it in (descent, close, lift, hold), where lifted_height_m and the contact flags are measured; NULL when it did not run.",
+        ),
     ]);
     v
 }
@@ -181,6 +190,7 @@ fn base(p: &PredictionRecord, error: Option<String>) -> ExecutionRecord {
         contact_right: false,
         lifted_height_m: 0.0,
         steps: 0,
+        simulated_to: None,
     }
 }
 
@@ -279,6 +289,7 @@ pub fn execute_one(
                 contact_right: o.contact_right,
                 lifted_height_m: o.lifted_height_m,
                 steps: o.steps,
+                simulated_to: Some(o.simulated_to.as_str().into()),
                 ..base(p, None)
             }
         }

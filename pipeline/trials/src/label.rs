@@ -466,6 +466,7 @@ impl LabelledTrial {
                 steps: self.outcome.steps,
                 seed: self.seed,
                 sampler: self.sampler.as_str().into(),
+                simulated_to: self.outcome.simulated_to.as_str().into(),
             }),
         }
     }

@@ -252,6 +252,39 @@ pub struct TrialOutcome {
     /// Physics steps actually simulated (`steps` less the free-air fast-forward and a
     /// skipped lift, see [`Protocol::free_air_margin_m`]).
     pub simulated_steps: u32,
+    /// How far the trial was simulated: the lift, the contacts and the final opening are
+    /// measured there, not at the end of the hold, when a decided-outcome shortcut ended it.
+    pub simulated_to: SimulatedTo,
+}
+
+/// The phase a trial was simulated to (see [`Protocol::skip_lift_when_empty`] and
+/// [`Protocol::skip_rest_when_dropped`]): `End` when every step of every phase ran.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum SimulatedTo {
+    /// The pads came down on top of the object: close, lift and hold not simulated.
+    Descent,
+    /// Shut on nothing: the rest of the close (if any), the lift and the hold not simulated.
+    Close,
+    /// The object fell out of reach during the lift.
+    Lift,
+    /// The object fell out of reach during the hold.
+    Hold,
+    /// Every step simulated.
+    End,
+}
+
+impl SimulatedTo {
+    /// Its name in the tables (`grasps.trial.simulated_to`, `executions.simulated_to`).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            SimulatedTo::Descent => "descent",
+            SimulatedTo::Close => "close",
+            SimulatedTo::Lift => "lift",
+            SimulatedTo::Hold => "hold",
+            SimulatedTo::End => "end",
+        }
+    }
 }
 
 /// Called after every step with the world and the gripper (debug recording).
@@ -414,8 +447,10 @@ impl TrialWorld {
         let on_top = pr.skip_lift_when_empty
             && body_top_z(&world, self.object) <= (zb - tip) as f32 + EMPTY_OPENING_M;
         let mut empty = on_top;
+        let mut simulated_to = SimulatedTo::End;
         if on_top {
             steps += pr.close_steps;
+            simulated_to = SimulatedTo::Descent;
         }
         let mut rested = false;
         for k in 0..if on_top { 0 } else { pr.close_steps } {
@@ -439,6 +474,9 @@ impl TrialWorld {
         let empty = empty || (pr.skip_lift_when_empty && shut_empty(&world));
         if empty {
             steps += pr.lift_steps + pr.hold_steps;
+            if simulated_to == SimulatedTo::End {
+                simulated_to = SimulatedTo::Close;
+            }
         } else {
             let dl = pr.lift_speed_mps * f64::from(dt);
             let (c, s) = (f64::from(yaw.cos()), f64::from(yaw.sin()));
@@ -471,6 +509,11 @@ impl TrialWorld {
                         && !g.touches_body(&world.physics, self.object, tol)
                     {
                         steps += total - (k + 1);
+                        simulated_to = if k < pr.lift_steps {
+                            SimulatedTo::Lift
+                        } else {
+                            SimulatedTo::Hold
+                        };
                         break;
                     }
                 }
@@ -501,6 +544,7 @@ impl TrialWorld {
             steps,
             stop_tip_height_m,
             simulated_steps: simulated,
+            simulated_to,
         }
     }
 }

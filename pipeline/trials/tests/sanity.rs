@@ -11,7 +11,7 @@ use grasp_sim::scene::{SceneSpec, SimScene, generate_scene};
 use grasp_sim::terrain::TerrainSource;
 use grasp_trials::gripper::{GripperDrive, GripperGeometry};
 use grasp_trials::label::{ImageGrasp, Sampling, label_scene};
-use grasp_trials::trial::{GraspCommand, Protocol, SolverMode, TrialWorld};
+use grasp_trials::trial::{GraspCommand, Protocol, SimulatedTo, SolverMode, TrialWorld};
 
 fn scene(index: u64) -> SimScene {
     let mut spec = SceneSpec::reference();
@@ -195,7 +195,7 @@ fn the_shortcuts_keep_the_outcomes() {
         trials_per_scene: 8,
         ..Sampling::default()
     };
-    let (mut simulated, mut counted) = (0u32, 0u32);
+    let (mut simulated, mut counted, mut cut) = (0u32, 0u32, 0u32);
     for i in [0, 10] {
         let s = scene(i);
         let tw = TrialWorld::new(
@@ -217,9 +217,20 @@ fn the_shortcuts_keep_the_outcomes() {
                 "{f:?} {e:?}"
             );
             assert_eq!(e.simulated_steps, e.steps);
+            // The exact protocol simulates every trial to its end; a shortcut says where it
+            // stopped, and only ever ends a failure.
+            assert_eq!(e.simulated_to, SimulatedTo::End, "{e:?}");
+            if f.simulated_to != SimulatedTo::End {
+                assert!(!f.success, "{f:?}");
+                cut += 1;
+            }
             simulated += f.simulated_steps;
             counted += f.steps;
         }
     }
     assert!(simulated < counted * 3 / 4, "{simulated} of {counted}");
+    assert!(
+        cut > 0,
+        "no trial was cut short: the shortcuts were not exercised"
+    );
 }
