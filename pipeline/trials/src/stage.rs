@@ -169,6 +169,8 @@ struct SceneResult {
 impl StageKind for LabelStage {
     type Params = LabelParams;
     const KIND: &'static str = "label";
+    /// 2: `grasps.trial.simulated_to`.
+    const VERSION: u32 = 2;
     /// Grasps only: the scenes are the `simulate` stage's, read from it (no stage republishes
     /// another's table).
     const WRITES: &'static [grasp_engine::Output] =
@@ -432,6 +434,8 @@ pub struct ExecuteStage;
 impl StageKind for ExecuteStage {
     type Params = ExecuteParams;
     const KIND: &'static str = "execute";
+    /// 2: `executions.simulated_to`.
+    const VERSION: u32 = 2;
     const WRITES: &'static [grasp_engine::Output] =
         &[grasp_engine::Output::Table(crate::execute::EXECUTIONS)];
 
