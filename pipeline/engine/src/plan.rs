@@ -170,6 +170,7 @@ impl Plan {
                 "params": params,
                 "inputs": input_fingerprints,
                 "sources": source_digest,
+                "schemas": written_schemas_digest(kind.writes()),
             }));
             let p = PlannedStage {
                 name: name.clone(),
@@ -250,4 +251,57 @@ fn topological_order(file: &SpecFile) -> Result<Vec<String>, EngineError> {
         ));
     }
     Ok(order)
+}
+
+/// BLAKE3 of the schemas (fields, types, docs: `grasp_schema::schema_json`) of the tables a kind
+/// writes: a stage whose tables change layout reruns, so that no committed output of the old
+/// layout is read against the new schema (a column added to `grasps` would otherwise fail
+/// every reader of a fresh `ingest` output).
+fn written_schemas_digest(writes: &[crate::Output]) -> String {
+    let mut h = blake3::Hasher::new();
+    for t in writes.iter().filter_map(crate::Output::table) {
+        h.update(grasp_schema::schema_json(t).as_bytes());
+        h.update(b"\n");
+    }
+    h.finalize().to_hex()[..32].to_owned()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Output;
+
+    fn one_column() -> Vec<arrow::datatypes::Field> {
+        vec![grasp_schema::field(
+            "a",
+            arrow::datatypes::DataType::Utf8,
+            false,
+            "A.",
+        )]
+    }
+
+    fn two_columns() -> Vec<arrow::datatypes::Field> {
+        let mut v = one_column();
+        v.push(grasp_schema::field(
+            "b",
+            arrow::datatypes::DataType::UInt32,
+            true,
+            "B.",
+        ));
+        v
+    }
+
+    /// Regression: a column added to a table left the stages writing it fresh, and readers then
+    /// failed on their committed files of the old layout.
+    #[test]
+    fn the_fingerprint_follows_the_schemas_of_the_tables_written() {
+        const OLD: grasp_schema::TableDef =
+            grasp_schema::TableDef::new("t", "T.", "test", one_column);
+        const NEW: grasp_schema::TableDef =
+            grasp_schema::TableDef::new("t", "T.", "test", two_columns);
+        let old = written_schemas_digest(&[Output::Table(OLD), Output::Artifact("x")]);
+        let new = written_schemas_digest(&[Output::Table(NEW), Output::Artifact("x")]);
+        assert_ne!(old, new);
+        assert_eq!(old, written_schemas_digest(&[Output::Table(OLD)]));
+    }
 }
