@@ -63,32 +63,17 @@ pub(crate) async fn section(r: &mut Report) -> Result<Section, StageError> {
             let (n, k) = (n[i].unwrap_or_default(), k[i].unwrap_or_default());
             p.categories
                 .push(format!("{} {} · {}", g.phase, g.checkpoint, g.subset));
-            p.values.push(if n > 0 {
-                100.0 * k as f64 / n as f64
-            } else {
-                0.0
-            });
-            p.intervals
-                .push(lo[i].zip(hi[i]).map(|(a, b)| (a * 100.0, b * 100.0)));
-            p.colours.push(0);
-            p.value_labels.push(rate_label(k, n));
+            push_rate(&mut p, k, n, (lo[i], hi[i]), 0, rate_label(k, n));
             if let Some((trials, lifted, b_lo, b_hi)) = &base_cols {
                 let (bn, bk) = (trials[i].unwrap_or_default(), lifted[i].unwrap_or_default());
                 // The label stage's trials of the reference's random sampler.
                 p.categories.push("random trials".into());
-                p.values.push(if bn > 0 {
-                    100.0 * bk as f64 / bn as f64
-                } else {
-                    0.0
-                });
-                p.intervals
-                    .push(b_lo[i].zip(b_hi[i]).map(|(a, c)| (a * 100.0, c * 100.0)));
-                p.colours.push(1);
-                p.value_labels.push(if bn > 0 {
+                let label = if bn > 0 {
                     rate_label(bk, bn)
                 } else {
                     "no trials".to_owned()
-                });
+                };
+                push_rate(&mut p, bk, bn, (b_lo[i], b_hi[i]), 1, label);
             }
         }
         panels.push(p);
@@ -177,4 +162,25 @@ pub(crate) async fn section(r: &mut Report) -> Result<Section, StageError> {
         intro: "Predicted grasps executed by the simulated gripper (closed loop): physical success, not only rectangle overlap, with its sample size, a 95 % interval and the random-grasp baseline of the same scenes.".into(),
         blocks,
     })
+}
+
+/// One bar of a rate panel (its category already pushed): `k` of `n` in percent (0 when `n` is
+/// 0), its interval (fractions) in percent, its colour and its label.
+fn push_rate(
+    p: &mut BarPanel,
+    k: i64,
+    n: i64,
+    (lo, hi): (Option<f64>, Option<f64>),
+    colour: usize,
+    label: String,
+) {
+    p.values.push(if n > 0 {
+        100.0 * k as f64 / n as f64
+    } else {
+        0.0
+    });
+    p.intervals
+        .push(lo.zip(hi).map(|(a, b)| (a * 100.0, b * 100.0)));
+    p.colours.push(colour);
+    p.value_labels.push(label);
 }
