@@ -8,6 +8,9 @@
 //! truths; and a real `train` stage whose epoch-0 validation metrics are compared with the
 //! SQL over the predictions it wrote in the same pass.
 
+mod support;
+use support::tables;
+
 use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
 
@@ -431,13 +434,4 @@ fn the_train_stage_and_the_sql_report_the_same_accuracy() {
         (old - acc2.unwrap()).abs() > 0.01,
         "old {old}, trainer {acc2:?}"
     );
-}
-
-/// The tables a report's session registers: the core tables and evaluate's `matches`.
-fn tables() -> Vec<grasp_schema::TableDef> {
-    grasp_schema::Table::ALL
-        .into_iter()
-        .map(grasp_schema::Table::def)
-        .chain([grasp_eval::MATCHES])
-        .collect()
 }

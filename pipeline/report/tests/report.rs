@@ -6,6 +6,9 @@
 //! With `GRASP_REPORT_OUT=DIR` the full report is copied to DIR, for
 //! `tests/browser/check_report.sh DIR shot.png`.
 
+mod support;
+use support::tables;
+
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 
@@ -733,13 +736,4 @@ stages:
     assert!(html.contains("id=\"training\""));
     assert!(html.contains("add an evaluate stage"));
     assert!(!html.contains("id=\"data\""));
-}
-
-/// The tables a report's session registers: the core tables and evaluate's `matches`.
-fn tables() -> Vec<grasp_schema::TableDef> {
-    grasp_schema::Table::ALL
-        .into_iter()
-        .map(grasp_schema::Table::def)
-        .chain([grasp_eval::MATCHES])
-        .collect()
 }
