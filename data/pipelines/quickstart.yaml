@@ -56,6 +56,10 @@ stages:
       physics: { gravity: mars }
       ground: { type: dem, path: ../../../shared/data/terrain/mars_hirise/examples/data/mars_dtm.npy, metres_per_px: 1.01, cell_m: 0.01, vertical_scale: 0.25 }
       rocks: { count: 6, radius_m: [0.004, 0.02] }
+      # The camera points at where the object came to rest (anywhere in the middle of the view),
+      # and the DEM's mirrored rim (ground.rim_m, 0.15 m by default) catches what rolls off the
+      # crop: no scene is lost to the terrain.
+      camera: { aim: object, aim_offset_m: 0.08 }
       lighting: { sun_elevation_deg: [10, 35] }
   public:
     kind: train

@@ -64,7 +64,7 @@ stages:
       physics: { gravity: mars }
       ground: { type: dem, path: ../../../shared/data/terrain/mars_hirise/examples/data/mars_dtm.npy, metres_per_px: 1.01, cell_m: 0.01, vertical_scale: 0.25 }
       rocks: { count: 8, radius_m: [0.004, 0.025] }
-      camera: { intrinsics: d435, height_m: 0.4, tilt_deg: [0, 15] }
+      camera: { intrinsics: d435, height_m: 0.4, tilt_deg: [0, 15], aim: object, aim_offset_m: 0.08 }
       lighting: { sun_elevation_deg: [10, 45], haze_per_m: 0.3 }
       depth_noise: { sigma_at_1m_m: 0.001 }
   label:

@@ -137,8 +137,19 @@ impl RunSummary {
     }
 }
 
+/// A run id: the start time in microseconds and the process id. Within one process the time
+/// part strictly increases, so two runs started in the same microsecond (a library caller's
+/// back-to-back runs on a busy machine) never share a version name.
 fn new_run_id() -> String {
-    format!("{:013x}-{:x}", now_us(), std::process::id())
+    use std::sync::atomic::{AtomicI64, Ordering};
+    static LAST_US: AtomicI64 = AtomicI64::new(0);
+    let now = now_us();
+    let prev = LAST_US
+        .fetch_update(Ordering::SeqCst, Ordering::SeqCst, |last| {
+            Some(now.max(last + 1))
+        })
+        .expect("the closure always returns Some");
+    format!("{:013x}-{:x}", now.max(prev + 1), std::process::id())
 }
 
 /// Runs a plan. Returns the summary; an `Err` for stages that failed comes after every stage
@@ -552,4 +563,17 @@ fn execute_inner(
         let _ = fs::remove_dir_all(out_dir.join("shards"));
     }
     Ok((tables, false))
+}
+
+#[cfg(test)]
+mod run_id_tests {
+    /// Regression: run ids were the time in microseconds and the pid, so two runs started in
+    /// one microsecond shared a version name.
+    #[test]
+    fn run_ids_in_one_process_are_distinct_and_increasing() {
+        let ids: Vec<String> = (0..1000).map(|_| super::new_run_id()).collect();
+        for w in ids.windows(2) {
+            assert!(w[0] < w[1], "{} then {}", w[0], w[1]);
+        }
+    }
 }

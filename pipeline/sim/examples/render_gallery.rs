@@ -89,6 +89,7 @@ fn main() {
                     metres_per_px: 1.01,
                     cell_m: 0.01,
                     vertical_scale: 0.25,
+                    rim_m: 0.15,
                 },
                 ..SceneSpec::default()
             };

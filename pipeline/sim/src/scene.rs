@@ -1,5 +1,6 @@
 //! Scene creation as in the reference: ground, optional rocks, an object dropped from a random
-//! pose above the view centre, stepped until it settles, then one RGB-D + mask render.
+//! pose above the view centre, stepped until it settles, then one RGB-D + mask render (the camera
+//! aimed at the view centre, as the reference has it, or at where the object came to rest).
 //!
 //! Every random draw of scene `index` comes from its own generator seeded by
 //! `(seed, index, attempt)`, so a scene is the same whichever thread, shard or order makes it.
@@ -74,6 +75,12 @@ pub struct CameraSpec {
     /// `centre` (default) or `object`.
     #[serde(default = "default_aim")]
     pub aim: Aim,
+    /// With `aim: object`, the aim point moves off the object's centre by a uniform draw in a
+    /// disc of this radius, metres (default 0: the object at the image centre), cut so that
+    /// the object's bounding sphere stays inside the view: the object lands anywhere in the
+    /// middle of the image, as a camera pointed roughly at it sees it.
+    #[serde(default)]
+    pub aim_offset_m: f64,
 }
 
 fn default_intrinsics() -> IntrinsicsSpec {
@@ -94,6 +101,7 @@ impl Default for CameraSpec {
             tilt_deg: [0.0, 0.0],
             azimuth_deg: [0.0, 0.0],
             aim: default_aim(),
+            aim_offset_m: 0.0,
         }
     }
 }
@@ -352,6 +360,15 @@ impl SceneSpec {
         if !(c.tilt_deg[0] <= c.tilt_deg[1] && c.tilt_deg[0] >= 0.0 && c.tilt_deg[1] < 80.0) {
             return Err("camera.tilt_deg must be [min, max] within [0, 80)".into());
         }
+        if !(c.aim_offset_m.is_finite() && c.aim_offset_m >= 0.0) {
+            return Err(format!(
+                "camera.aim_offset_m must be ≥ 0, got {}",
+                c.aim_offset_m
+            ));
+        }
+        if c.aim_offset_m > 0.0 && c.aim != Aim::Object {
+            return Err("camera.aim_offset_m needs `aim: object`".into());
+        }
         let l = &self.lighting;
         if !(l.sun_elevation_deg[0] <= l.sun_elevation_deg[1]
             && l.sun_elevation_deg[0] > 0.0
@@ -580,7 +597,40 @@ fn generate_attempt(
         Aim::Object => {
             let (p, _) = world.object_pose(0);
             let p = p.as_dvec3();
-            DVec3::new(p.x, p.y, world.scene.terrain.height_at(p.x, p.y))
+            let (mut x, mut y) = (p.x, p.y);
+            if spec.camera.aim_offset_m > 0.0 {
+                let k = spec.camera.intrinsics.intrinsics();
+                let half_view_m = (f64::from(k.width_px) / k.fx).min(f64::from(k.height_px) / k.fy)
+                    * spec.camera.height_m
+                    / 2.0;
+                let room_m = (half_view_m - radius - 0.005).max(0.0);
+                let (u, v): (f64, f64) = (rng.random(), rng.random());
+                let r = spec.camera.aim_offset_m.min(room_m) * u.sqrt();
+                x += r * (tau * v).cos();
+                y += r * (tau * v).sin();
+            }
+            // Keep the view on the ground: a straight-down footprint of half-size
+            // h·(w/2fx, h/2fy), widened by the tilt's shift, inside the terrain's extent.
+            if let Some(g) = &world.scene.terrain.grid {
+                let k = spec.camera.intrinsics.intrinsics();
+                let h = spec.camera.height_m;
+                let shift = h * spec.camera.tilt_deg[1].to_radians().tan();
+                let half = [
+                    h * f64::from(k.width_px) / (2.0 * k.fx) + shift,
+                    h * f64::from(k.height_px) / (2.0 * k.fy) + shift,
+                ];
+                let [x0, y0, x1, y1] = g.extent();
+                let keep = |v: f64, lo: f64, hi: f64, half: f64| {
+                    if hi - lo > 2.0 * half {
+                        v.clamp(lo + half, hi - half)
+                    } else {
+                        (lo + hi) / 2.0
+                    }
+                };
+                x = keep(x, x0, x1, half[0].max(half[1]));
+                y = keep(y, y0, y1, half[0].max(half[1]));
+            }
+            DVec3::new(x, y, world.scene.terrain.height_at(x, y))
         }
     };
     let camera = Camera::looking_down(

@@ -422,6 +422,9 @@ pub struct SimulateStage;
 impl StageKind for SimulateStage {
     type Params = SimulateParams;
     const KIND: &'static str = "simulate";
+    /// 2: rolling friction for every contact pair (ground and rocks included); DEM and
+    /// heightmap grounds gain a mirrored rim.
+    const VERSION: u32 = 2;
     const WRITES: &'static [grasp_engine::Output] = &[
         grasp_engine::Output::Table(grasp_schema::SCENES),
         grasp_engine::Output::Artifact(crate::recipe::SCENE_RECIPE),

@@ -32,6 +32,12 @@ pub enum GroundSpec {
         /// Extra factor on heights after scaling (default 1: true slopes).
         #[serde(default = "one")]
         vertical_scale: f64,
+        /// Width of the mirrored rim around the grid, metres (default 0.15; 0 for none): the
+        /// grid's own heights reflected at each edge, so a slope that runs down to an edge
+        /// comes back up and an object rolling off the crop stops in the valley instead of
+        /// falling off the patch.
+        #[serde(default = "default_rim_m")]
+        rim_m: f64,
     },
     /// A heightfield from a 16-bit (or 8-bit) grey PNG: height = value / max · `height_scale_m`.
     Heightmap {
@@ -41,6 +47,9 @@ pub enum GroundSpec {
         cell_m: f64,
         /// Height of the brightest value, metres.
         height_scale_m: f64,
+        /// Width of the mirrored rim, metres (default 0.15), as for `dem`.
+        #[serde(default = "default_rim_m")]
+        rim_m: f64,
     },
     /// Fractal value noise plus impact craters, new for every scene (from its seed).
     Procedural {
@@ -122,19 +131,23 @@ impl GroundSpec {
                 metres_per_px,
                 cell_m,
                 vertical_scale,
+                rim_m,
                 ..
             } => {
                 positive("metres_per_px", *metres_per_px)?;
                 positive("cell_m", *cell_m)?;
-                positive("vertical_scale", *vertical_scale)
+                positive("vertical_scale", *vertical_scale)?;
+                check_rim(*rim_m, *cell_m)
             }
             GroundSpec::Heightmap {
                 cell_m,
                 height_scale_m,
+                rim_m,
                 ..
             } => {
                 positive("cell_m", *cell_m)?;
-                positive("height_scale_m", *height_scale_m)
+                positive("height_scale_m", *height_scale_m)?;
+                check_rim(*rim_m, *cell_m)
             }
             GroundSpec::Procedural {
                 size_m,
@@ -160,6 +173,20 @@ impl GroundSpec {
             }
         }
     }
+}
+
+fn default_rim_m() -> f64 {
+    0.15
+}
+
+fn check_rim(rim_m: f64, cell_m: f64) -> Result<(), String> {
+    if !(rim_m.is_finite() && rim_m >= 0.0) {
+        return Err(format!("ground.rim_m must be ≥ 0, got {rim_m}"));
+    }
+    if rim_m / cell_m > 4096.0 {
+        return Err("ground: rim_m / cell_m must be at most 4096".into());
+    }
+    Ok(())
 }
 
 fn file_name(p: &Path) -> String {
@@ -205,6 +232,36 @@ impl HeightGrid {
                 -((nx - 1) as f64) * cell_m / 2.0,
                 -((ny - 1) as f64) * cell_m / 2.0,
             ],
+            heights_m,
+        }
+    }
+
+    /// The grid grown by `cells` on every side with its own heights mirrored at each edge
+    /// (vertex `-k` takes the height of vertex `k`), its old vertices where they were. Mirror
+    /// lines are where a slope down to an edge meets its reflection, so they are valleys for
+    /// anything rolling off the old grid. A rim wider than the grid reflects again (the
+    /// grid tiles in mirror images).
+    pub fn with_mirrored_rim(&self, cells: usize) -> HeightGrid {
+        fn reflect(k: isize, n: usize) -> usize {
+            let period = 2 * (n as isize - 1);
+            let m = k.rem_euclid(period);
+            (if m < n as isize { m } else { period - m }) as usize
+        }
+        let (nx, ny) = (self.nx + 2 * cells, self.ny + 2 * cells);
+        let mut heights_m = Vec::with_capacity(nx * ny);
+        for j in 0..ny {
+            let sj = reflect(j as isize - cells as isize, self.ny);
+            for i in 0..nx {
+                let si = reflect(i as isize - cells as isize, self.nx);
+                heights_m.push(self.h(si, sj));
+            }
+        }
+        let pad = cells as f64 * self.cell_m;
+        HeightGrid {
+            nx,
+            ny,
+            cell_m: self.cell_m,
+            origin_m: [self.origin_m[0] - pad, self.origin_m[1] - pad],
             heights_m,
         }
     }
@@ -358,6 +415,7 @@ impl TerrainSource {
                 metres_per_px,
                 cell_m,
                 vertical_scale,
+                rim_m,
             } => {
                 let full = resolve(path);
                 let err = |message: String| TerrainError::Dem {
@@ -377,7 +435,8 @@ impl TerrainSource {
                 }
                 let k = (cell_m / metres_per_px * vertical_scale) as f32;
                 let rows: Vec<f32> = arr.iter().map(|h| h * k).collect();
-                let mut g = HeightGrid::from_rows_north_up(nx, ny, *cell_m, &rows);
+                let g = HeightGrid::from_rows_north_up(nx, ny, *cell_m, &rows);
+                let mut g = g.with_mirrored_rim(rim_cells(*rim_m, *cell_m));
                 g.centre_on_origin();
                 TerrainSource::Fixed(Terrain::from_grid(spec.label(), g))
             }
@@ -385,6 +444,7 @@ impl TerrainSource {
                 path,
                 cell_m,
                 height_scale_m,
+                rim_m,
             } => {
                 let full = resolve(path);
                 let (nx, ny, rows) =
@@ -393,7 +453,8 @@ impl TerrainSource {
                         message,
                     })?;
                 let rows: Vec<f32> = rows.iter().map(|v| v * *height_scale_m as f32).collect();
-                let mut g = HeightGrid::from_rows_north_up(nx, ny, *cell_m, &rows);
+                let g = HeightGrid::from_rows_north_up(nx, ny, *cell_m, &rows);
+                let mut g = g.with_mirrored_rim(rim_cells(*rim_m, *cell_m));
                 g.centre_on_origin();
                 TerrainSource::Fixed(Terrain::from_grid(spec.label(), g))
             }
@@ -408,6 +469,11 @@ impl TerrainSource {
             TerrainSource::Procedural(spec) => make_terrain(spec, rng),
         }
     }
+}
+
+/// Whole cells of a rim of `rim_m` (rounded up).
+fn rim_cells(rim_m: f64, cell_m: f64) -> usize {
+    (rim_m / cell_m - 1e-9).ceil().max(0.0) as usize
 }
 
 /// Values in [0, 1] of a grey PNG, rows top-down.
@@ -677,5 +743,55 @@ mod tests {
         );
         let want = (g.h(0, 0) + g.h(1, 1)) as f64 / 2.0;
         assert!((g.height_at(x, y) - want).abs() < 1e-6);
+    }
+
+    fn small_grid(nx: usize, ny: usize, heights: &[f32]) -> HeightGrid {
+        HeightGrid::from_rows_north_up(nx, ny, 0.01, heights)
+    }
+
+    #[test]
+    fn a_mirrored_rim_reflects_the_edges_and_keeps_the_grid_in_place() {
+        // 3 × 2, rows north-up: north row 3 4 5, south row 0 1 2.
+        let g = small_grid(3, 2, &[3.0, 4.0, 5.0, 0.0, 1.0, 2.0]);
+        let r = g.with_mirrored_rim(2);
+        assert_eq!((r.nx, r.ny), (7, 6));
+        // Vertex (i, j) of the old grid is vertex (i + 2, j + 2) of the new, at the same place.
+        for j in 0..2 {
+            for i in 0..3 {
+                assert_eq!(r.h(i + 2, j + 2), g.h(i, j));
+            }
+        }
+        assert!((r.origin_m[0] - (g.origin_m[0] - 0.02)).abs() < 1e-12);
+        // West of column 0: columns 1, 2 mirrored; south of row 0: rows 1, then 0 again
+        // (a 2-row grid tiles 0 1 0 1 …).
+        let south_row: Vec<f32> = (0..7).map(|i| r.h(i, 2)).collect();
+        assert_eq!(south_row, vec![2.0, 1.0, 0.0, 1.0, 2.0, 1.0, 0.0]);
+        let west_col: Vec<f32> = (0..6).map(|j| r.h(2, j)).collect();
+        assert_eq!(west_col, vec![0.0, 3.0, 0.0, 3.0, 0.0, 3.0]);
+        assert_eq!(g.with_mirrored_rim(0), g);
+    }
+
+    proptest::proptest! {
+        /// Inside the old extent the surface is unchanged; a vertex k cells outside an edge
+        /// has the height of the vertex k cells inside it (between vertices the rim's cells
+        /// are split along their own diagonal, so only the vertices mirror exactly).
+        #[test]
+        fn the_rim_is_the_mirror_of_the_grid(
+            heights in proptest::collection::vec(-0.05f32..0.05, 20),
+            fx in 0.0f64..1.0, fy in 0.0f64..1.0, k in 0usize..4, m in 0usize..4,
+        ) {
+            let g = small_grid(5, 4, &heights);
+            let r = g.with_mirrored_rim(3);
+            let [x0, y0, x1, y1] = g.extent();
+            let (x, y) = (x0 + fx * (x1 - x0), y0 + fy * (y1 - y0));
+            proptest::prop_assert!((r.height_at(x, y) - g.height_at(x, y)).abs() < 1e-6);
+            let (d, yv) = (k as f64 * 0.01, y0 + m as f64 * 0.01);
+            for (outside, inside) in [
+                (r.height_at(x1 + d, yv), g.height_at(x1 - d, yv)),
+                (r.height_at(x0 - d, yv), g.height_at(x0 + d, yv)),
+            ] {
+                proptest::prop_assert!((outside - inside).abs() < 1e-6, "{} vs {}", outside, inside);
+            }
+        }
     }
 }

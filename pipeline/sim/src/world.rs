@@ -60,7 +60,8 @@ pub struct Material {
     /// Rolling friction, m (default 0 here; 0.0005 for objects when `object` is not given,
     /// the reference tube's `rollingFriction`): a torque against rolling of up to this times
     /// the contact's normal force, times the other side's friction as Bullet combines it
-    /// (r₁·μ₂ + r₂·μ₁). Rapier has none; [`SimWorld::step`] applies it after each step.
+    /// (r₁·μ₂ + r₂·μ₁), for every pair: object on ground, on rock, on object. Rapier has
+    /// none; [`SimWorld::step`] applies it after each step.
     #[serde(default)]
     pub rolling_friction: f64,
 }
@@ -358,6 +359,103 @@ fn collider_material(b: ColliderBuilder, m: Material) -> ColliderBuilder {
         .restitution(m.restitution as f32)
         .friction_combine_rule(CoefficientCombineRule::Multiply)
         .restitution_combine_rule(CoefficientCombineRule::Multiply)
+        .user_data(rolling_friction_user_data(m.rolling_friction))
+}
+
+/// A collider's rolling friction, m, as its `user_data` carries it (the low 32 bits: the
+/// `f32`'s bits). Rapier has no rolling friction of its own; colliders that do not set it (a
+/// gripper's, say) have none, as in Bullet, whose default is 0.
+pub fn rolling_friction_user_data(rolling_friction_m: f64) -> u128 {
+    u128::from((rolling_friction_m as f32).to_bits())
+}
+
+fn collider_rolling_friction(c: &rapier3d::geometry::Collider) -> f32 {
+    f32::from_bits(c.user_data as u32)
+}
+
+/// Bullet's rolling friction, which rapier lacks, for every contact pair: an angular impulse
+/// against the bodies' relative rolling (their relative angular velocity less the part about
+/// the contact normal, which rapier's twist friction covers) of at most `r · Jₙ` per manifold
+/// (Jₙ its normal impulse this step; r combined as Bullet combines it, r₁·μ₂ + r₂·μ₁, so the
+/// ground's and the rocks' rolling friction count as the object's does), shared between the
+/// two bodies as equal and opposite impulses (the reaction on the other body, when it is
+/// dynamic), and never more than stops the relative rolling. Bullet solves it inside its
+/// iterations; here it is one pass after the solve, manifold by manifold, which gives the same
+/// deceleration (r·N / I) for a body rolling on the ground. Without it a tube dropped on a
+/// plane rolls on at its landing speed for good.
+fn apply_rolling_friction(ph: &mut PhysicsWorld) {
+    struct Work {
+        b1: Option<RigidBodyHandle>,
+        b2: Option<RigidBodyHandle>,
+        normal: Vec3,
+        limit: f32,
+    }
+    let mut work: Vec<Work> = Vec::new();
+    for pair in ph.narrow_phase.contact_pairs() {
+        let Some(contact) = pair.rigid() else {
+            continue;
+        };
+        let (Some(c1), Some(c2)) = (
+            ph.colliders.get(pair.collider1),
+            ph.colliders.get(pair.collider2),
+        ) else {
+            continue;
+        };
+        let r = collider_rolling_friction(c1) * c2.friction()
+            + collider_rolling_friction(c2) * c1.friction();
+        if r <= 0.0 {
+            continue;
+        }
+        let moving = |h: Option<RigidBodyHandle>| {
+            h.and_then(|h| ph.bodies.get(h))
+                .filter(|b| b.is_dynamic() && !b.is_sleeping())
+                .map(|_| h.expect("checked"))
+        };
+        let (b1, b2) = (moving(c1.parent()), moving(c2.parent()));
+        if b1.is_none() && b2.is_none() {
+            continue;
+        }
+        for m in &contact.manifolds {
+            let jn: f32 = m.points.iter().map(|p| p.data.impulse.abs()).sum();
+            if jn > 0.0 {
+                work.push(Work {
+                    b1,
+                    b2,
+                    normal: m.data.normal,
+                    limit: r * jn,
+                });
+            }
+        }
+    }
+    for w in &work {
+        let state = |h: Option<RigidBodyHandle>| {
+            h.and_then(|h| ph.bodies.get(h))
+                .map_or((Vec3::ZERO, rapier3d::math::AngularInertia::zero()), |b| {
+                    (b.angvel(), b.mass_properties().effective_world_inv_inertia)
+                })
+        };
+        let (w1, inv1) = state(w.b1);
+        let (w2, inv2) = state(w.b2);
+        let rel = w1 - w2;
+        let roll = rel - w.normal * w.normal.dot(rel);
+        let speed = roll.length();
+        if speed <= 0.0 {
+            continue;
+        }
+        let d = roll / speed;
+        let (dw1, dw2) = (inv1 * d, inv2 * d);
+        let k = dw1.dot(d) + dw2.dot(d);
+        if k <= 0.0 {
+            continue;
+        }
+        let impulse = w.limit.min(speed / k);
+        if let Some(b) = w.b1.and_then(|h| ph.bodies.get_mut(h)) {
+            b.set_angvel(w1 - dw1 * impulse, false);
+        }
+        if let Some(b) = w.b2.and_then(|h| ph.bodies.get_mut(h)) {
+            b.set_angvel(w2 + dw2 * impulse, false);
+        }
+    }
 }
 
 impl SimWorld {
@@ -430,94 +528,11 @@ impl SimWorld {
         self.objects.len() - 1
     }
 
-    /// One physics step, then the objects' rolling friction (see [`Material::rolling_friction`]).
+    /// One physics step, then rolling friction (see [`Material::rolling_friction`]).
     pub fn step(&mut self) {
         self.physics.step();
-        self.apply_rolling_friction();
+        apply_rolling_friction(&mut self.physics);
         self.steps += 1;
-    }
-
-    /// Bullet's rolling friction, which rapier lacks: for each contact manifold of an
-    /// object, an angular impulse against the object's rolling (its angular velocity
-    /// relative to the other body, less the part about the contact normal, which rapier's
-    /// twist friction covers) of at most `r · Jₙ` (Jₙ the manifold's normal impulse this
-    /// step, r combined as r₁·μ₂ + r₂·μ₁), and never more than stops the rolling. Bullet
-    /// solves it inside its iterations; here it is one pass after the solve, manifold by
-    /// manifold, which gives the same deceleration (r·N / I) for a body rolling on the ground.
-    /// Without it a tube dropped on a plane rolls on at its landing speed for good.
-    fn apply_rolling_friction(&mut self) {
-        let spec = self.spec.object;
-        if spec.rolling_friction <= 0.0 || self.objects.is_empty() {
-            return;
-        }
-        let ph = &mut self.physics;
-        // (other body's angular velocity, contact normal, impulse limit) per manifold.
-        let mut manifolds: Vec<(Vec3, Vec3, f32)> = Vec::new();
-        for o in &self.objects {
-            let Some(rb) = ph.bodies.get(o.body) else {
-                continue;
-            };
-            if rb.is_sleeping() {
-                continue;
-            }
-            manifolds.clear();
-            for &c in rb.colliders() {
-                for pair in ph.narrow_phase.contact_pairs_with(c) {
-                    let Some(contact) = pair.rigid() else {
-                        continue;
-                    };
-                    let other_c = if pair.collider1 == c {
-                        pair.collider2
-                    } else {
-                        pair.collider1
-                    };
-                    let Some(other) = ph.colliders.get(other_c) else {
-                        continue;
-                    };
-                    let other_body = other.parent();
-                    let other_is_object =
-                        other_body.is_some_and(|b| self.objects.iter().any(|x| x.body == b));
-                    let mut r = spec.rolling_friction * f64::from(other.friction());
-                    if other_is_object {
-                        r += spec.rolling_friction * spec.friction;
-                    }
-                    let other_w = other_body
-                        .and_then(|b| ph.bodies.get(b))
-                        .map_or(Vec3::ZERO, rapier3d::dynamics::RigidBody::angvel);
-                    for m in &contact.manifolds {
-                        let jn: f32 = m.points.iter().map(|p| p.data.impulse.abs()).sum();
-                        if jn > 0.0 {
-                            manifolds.push((other_w, m.data.normal, r as f32 * jn));
-                        }
-                    }
-                }
-            }
-            if manifolds.is_empty() {
-                continue;
-            }
-            let Some(rb) = ph.bodies.get_mut(o.body) else {
-                continue;
-            };
-            let inv_inertia = rb.mass_properties().effective_world_inv_inertia;
-            let mut w = rb.angvel();
-            for &(other_w, n, limit) in &manifolds {
-                let rel = w - other_w;
-                let roll = rel - n * n.dot(rel);
-                let speed = roll.length();
-                if speed <= 0.0 {
-                    continue;
-                }
-                let d = roll / speed;
-                let dw_per_impulse = inv_inertia * d;
-                let k = dw_per_impulse.dot(d);
-                if k <= 0.0 {
-                    continue;
-                }
-                let impulse = limit.min(speed / k);
-                w -= dw_per_impulse * impulse;
-            }
-            rb.set_angvel(w, false);
-        }
     }
 
     /// World pose of object `i`: (translation, rotation).

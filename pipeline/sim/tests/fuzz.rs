@@ -146,6 +146,7 @@ fn dem_spec(file: &Path) -> GroundSpec {
         metres_per_px: 1.01,
         cell_m: 0.01,
         vertical_scale: 1.0,
+        rim_m: 0.15,
     }
 }
 
@@ -193,6 +194,7 @@ fn heightmap() -> Target {
             path: file.to_owned(),
             cell_m: 0.01,
             height_scale_m: 0.05,
+            rim_m: 0.15,
         };
         TerrainSource::load(&spec, dir)
             .map(drop)

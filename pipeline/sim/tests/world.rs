@@ -130,13 +130,41 @@ fn the_mars_dem_becomes_a_scale_model_and_a_tube_settles_on_it() {
         metres_per_px: 1.01,
         cell_m: 0.01,
         vertical_scale: 0.25,
+        rim_m: 0.15,
     };
     let t = TerrainSource::load(&ground, std::path::Path::new(".")).unwrap();
     let TerrainSource::Fixed(terrain) = &t else {
         panic!("a DEM is loaded once")
     };
     let g = terrain.grid.as_ref().unwrap();
-    assert_eq!((g.nx, g.ny), (70, 120), "70 columns (x) by 120 rows (y)");
+    assert_eq!(
+        (g.nx, g.ny),
+        (70 + 30, 120 + 30),
+        "70 columns (x) by 120 rows (y), and a rim of 15 cells on each side"
+    );
+    // The crop itself is where it was without the rim, and the rim mirrors it.
+    let bare = GroundSpec::Dem {
+        path: data.join("terrain/mars_hirise/examples/data/mars_dtm.npy"),
+        metres_per_px: 1.01,
+        cell_m: 0.01,
+        vertical_scale: 0.25,
+        rim_m: 0.0,
+    };
+    let TerrainSource::Fixed(bare) = TerrainSource::load(&bare, std::path::Path::new(".")).unwrap()
+    else {
+        panic!("a DEM is loaded once")
+    };
+    let b = bare.grid.as_ref().unwrap();
+    assert_eq!((b.nx, b.ny), (70, 120));
+    for (x, y) in [(0.0, 0.0), (0.2, -0.5), (-0.34, 0.59), (0.123, 0.321)] {
+        assert!((terrain.height_at(x, y) - bare.height_at(x, y)).abs() < 1e-6);
+    }
+    // 0.05 m beyond the +x edge (x = 0.345 m) is the mirror of 0.05 m inside it.
+    for y in [-0.4, 0.0, 0.3] {
+        let out = terrain.height_at(0.345 + 0.05, y);
+        let mirror = bare.height_at(0.345 - 0.05, y);
+        assert!((out - mirror).abs() < 1e-6, "{out} vs {mirror}");
+    }
     assert!(
         terrain.height_at(0.0, 0.0).abs() < 1e-6,
         "centred on the view"
@@ -189,6 +217,7 @@ fn a_16_bit_png_heightmap_loads_with_its_height_scale() {
         path: p,
         cell_m: 0.1,
         height_scale_m: 65.535,
+        rim_m: 0.0,
     };
     let TerrainSource::Fixed(t) = TerrainSource::load(&ground, std::path::Path::new(".")).unwrap()
     else {
@@ -279,4 +308,175 @@ fn rolling_friction_stops_a_rolling_tube_as_bullet_does() {
     // Without it the tube rolls on (the damping and the facets slow it a little).
     let without = roll(0.0, 0.1, 240);
     assert!(without > 1.0, "{without} rad/s after 1 s");
+}
+
+/// A 41 × 41 PNG ramp falling 15° towards +x (a 0.4 m patch at 1 cm cells).
+fn ramp_png(dir: &std::path::Path) -> (std::path::PathBuf, f64) {
+    let p = dir.join("ramp.png");
+    let n = 41u32;
+    let drop_m = 0.4 * 15f64.to_radians().tan();
+    let mut data = Vec::new();
+    for _r in 0..n {
+        for c in 0..n {
+            let v = ((n - 1 - c) as f64 / f64::from(n - 1) * 65535.0).round() as u16;
+            data.extend_from_slice(&v.to_be_bytes());
+        }
+    }
+    let file = std::fs::File::create(&p).unwrap();
+    let mut enc = png::Encoder::new(file, n, n);
+    enc.set_color(png::ColorType::Grayscale);
+    enc.set_depth(png::BitDepth::Sixteen);
+    enc.write_header().unwrap().write_image_data(&data).unwrap();
+    (p, drop_m)
+}
+
+/// Regression (scenes lost on the DEM: tubes rolled off the patch or out of the view). On a
+/// 15° ramp a dropped tube rolls down to the +x edge. Without a rim it falls off the patch
+/// or leaves a centred view; with the mirrored rim it stops in the valley at the edge, and a
+/// camera aimed at it (offset, kept over the ground) sees all of it.
+#[test]
+fn a_tube_rolling_off_the_patch_stops_in_the_rim_and_stays_in_view() {
+    let dir = tempfile::tempdir().unwrap();
+    let (path, drop_m) = ramp_png(dir.path());
+    let spec = |rim_m: f64, aim: grasp_sim::scene::Aim, aim_offset_m: f64| SceneSpec {
+        ground: GroundSpec::Heightmap {
+            path: path.clone(),
+            cell_m: 0.01,
+            height_scale_m: drop_m,
+            rim_m,
+        },
+        rocks: None,
+        max_attempts: 1,
+        camera: grasp_sim::scene::CameraSpec {
+            aim,
+            aim_offset_m,
+            ..Default::default()
+        },
+        ..SceneSpec::default()
+    };
+    let bare = spec(0.0, grasp_sim::scene::Aim::Centre, 0.0);
+    let rimmed = spec(0.3, grasp_sim::scene::Aim::Object, 0.08);
+    rimmed.validate().unwrap();
+    let (tb, tr) = (terrain(&bare), terrain(&rimmed));
+    let obj = tube();
+    let mut lost_bare = 0;
+    for index in 0..6 {
+        if generate_scene(&bare, &tb, &obj, 5, index).is_err() {
+            lost_bare += 1;
+        }
+        let s = generate_scene(&rimmed, &tr, &obj, 5, index)
+            .unwrap_or_else(|e| panic!("scene {index} with the rim: {e}"));
+        let (p, _) = s.world.object_pose(0);
+        let ground = s
+            .world
+            .scene
+            .terrain
+            .height_at(f64::from(p.x), f64::from(p.y));
+        assert!(
+            (0.003..0.03).contains(&(f64::from(p.z) - ground)),
+            "scene {index}: resting on the ground at {p:?}"
+        );
+        assert!(s.frame.mask_count(1) > 300, "scene {index}: in view");
+    }
+    assert!(
+        lost_bare >= 3,
+        "the ramp should lose most scenes without a rim, lost {lost_bare} of 6"
+    );
+}
+
+/// Rolls the reference tube across a `slope_deg` slope (gravity tilted towards +x) from
+/// 0.1 m/s, as `tests/physics/pybullet_rolling.py` does: (distance rolled, m; time to stop, s).
+fn roll_to_stop(tube_rolling_m: f64, ground_rolling_m: f64, slope_deg: f64) -> (f64, Option<f64>) {
+    use grasp_sim::math::{Quat, Vec3};
+    use grasp_sim::world::{PhysicsSpec, SimWorld, StaticScene};
+    let mut spec = PhysicsSpec::default();
+    spec.object.rolling_friction = tube_rolling_m;
+    spec.ground.rolling_friction = ground_rolling_m;
+    let scene = StaticScene {
+        terrain: grasp_sim::terrain::Terrain::plane(false),
+        rocks: Vec::new(),
+        regolith_offset_m: grasp_sim::math::Vec2::ZERO,
+    };
+    let mut w = SimWorld::new(&spec, scene);
+    let a = slope_deg.to_radians();
+    w.physics.gravity = Vec3::new((3.71 * a.sin()) as f32, 0.0, -(3.71 * a.cos()) as f32);
+    let i = w.add_object(
+        tube(),
+        Vec3::new(0.0, 0.0, 0.01),
+        Quat::from_rotation_x(std::f32::consts::FRAC_PI_2),
+        1,
+    );
+    for _ in 0..24 {
+        w.step();
+    }
+    let body = w.objects[i].body;
+    let x0 = w.physics.bodies[body].translation().x;
+    let rb = w.physics.bodies.get_mut(body).unwrap();
+    rb.set_linvel(Vec3::new(0.1, 0.0, 0.0), true);
+    rb.set_angvel(Vec3::new(0.0, 10.0, 0.0), true);
+    let mut calm = 0;
+    let mut stopped = None;
+    for n in 1..=2400u32 {
+        w.step();
+        let rb = &w.physics.bodies[body];
+        calm = if rb.angvel().length() < 0.05 || rb.is_sleeping() {
+            calm + 1
+        } else {
+            0
+        };
+        if calm >= 24 {
+            stopped = Some(f64::from(n - 24) / 240.0);
+            break;
+        }
+    }
+    let x = w.physics.bodies[body].translation().x;
+    (f64::from(x - x0), stopped)
+}
+
+/// Bullet's rolling friction acts for every pair, the ground's included (r₁·μ₂ + r₂·μ₁),
+/// checked on the stopping distance of a tube rolling from 0.1 m/s against PyBullet 3.2.7 on the
+/// same cases (`tests/physics/pybullet_rolling.py`, run 2026-12-23; its figures are pasted
+/// here) and against the ideal cylinder, d = v² · 1.5 R / (2 g (r cos α − R sin α)).
+///
+/// Rolling friction itself matches the ideal: the deceleration it adds (1/d less 1/d₀, d₀ the
+/// distance with none) is within 10 % of the ideal's in every case, where PyBullet's solver
+/// applies 0.66–0.83 of it. The distances themselves are shorter than PyBullet's (0.4–0.8 of
+/// them) for another reason, which the first case shows: with no rolling friction at all our
+/// 32-sided hull stops after about 8 cm (each edge it rolls over is an inelastic impact), while
+/// PyBullet's hull, rounded by its collision margin, rolls on for metres (1.35 m in 10 s).
+#[test]
+fn rolling_friction_of_every_pair_stops_a_tube_where_pybullet_does() {
+    let (r, g) = (0.01, 3.71);
+    let (d0, _) = roll_to_stop(0.0, 0.0, 0.0);
+    assert!((0.04..0.15).contains(&d0), "facet losses alone: {d0} m");
+    // (tube r, ground r, slope °) → PyBullet's (distance m, stop s).
+    let pybullet = [
+        ((0.0005, 0.0, 0.0), (0.0729, 1.408)),
+        ((0.0, 0.002, 0.0), (0.0151, 0.296)),
+        ((0.0005, 0.002, 0.0), (0.0120, 0.233)),
+        ((0.0, 0.002, 4.0), (0.0290, 0.617)),
+        ((0.0005, 0.002, 6.0), (0.0314, 0.567)),
+    ];
+    for ((rt, rg, slope), (d_pb, t_pb)) in pybullet {
+        let (d, t) = roll_to_stop(rt, rg, slope);
+        let a = f64::to_radians(slope);
+        let combined = rt * 0.8 + rg * 0.8;
+        let ideal = 0.1f64.powi(2) * 1.5 * r / (2.0 * g * (combined * a.cos() - r * a.sin()));
+        let added = 1.0 / d - 1.0 / d0;
+        eprintln!(
+            "tube {rt} ground {rg} slope {slope}°: ours {d:.4} m in {t:?} s, PyBullet {d_pb} m in {t_pb} s, ideal cylinder {ideal:.4} m; added 1/d {added:.1} vs ideal {:.1}",
+            1.0 / ideal
+        );
+        let t = t.unwrap_or_else(|| panic!("case {rt} {rg} {slope}: still rolling after 10 s"));
+        assert!(
+            (added * ideal - 1.0).abs() < 0.10,
+            "case {rt} {rg} {slope}: rolling friction adds {added:.1} 1/m, the ideal {:.1}",
+            1.0 / ideal
+        );
+        assert!(
+            (0.4..1.0).contains(&(d / d_pb)),
+            "case {rt} {rg} {slope}: {d} m against PyBullet's {d_pb} m"
+        );
+        assert!((0.4..1.0).contains(&(t / t_pb)), "{t} s against {t_pb} s");
+    }
 }

@@ -14,7 +14,12 @@ fn main() {
     let mut args = std::env::args().skip(1).filter(|a| a != "--exact");
     let scenes: usize = args.next().and_then(|a| a.parse().ok()).unwrap_or(10);
     let per: u32 = args.next().and_then(|a| a.parse().ok()).unwrap_or(10);
-    let b = match grasp_trials::bench::bench_trials_with(scenes, per, &protocol) {
+    let b = match grasp_trials::bench::bench_trials_with(
+        &grasp_trials::bench::BenchSetup::reference(),
+        scenes,
+        per,
+        &protocol,
+    ) {
         Ok(b) => b,
         Err(e) => {
             eprintln!("error: {e}");

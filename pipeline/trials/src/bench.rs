@@ -5,6 +5,7 @@
 //! (w, pixel, θ), run every phase, test success. Scene making (drop, settle, render) is not
 //! timed, as in the reference (`attempts_per_s` = attempts / time in attempts).
 
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -13,7 +14,9 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
 use grasp_sim::bench::thread_cpu_s;
-use grasp_sim::objects::{TubeDims, tube_model};
+use grasp_sim::objects::{
+    MeshConvert, MeshScale, ObjectModel, TubeDims, VhacdSpec, ViewFit, convert_mesh, tube_model,
+};
 use grasp_sim::scene::{SceneSpec, SimScene, generate_scene};
 use grasp_sim::terrain::TerrainSource;
 
@@ -51,38 +54,125 @@ pub struct TrialsBench {
     pub steps_per_s: f64,
 }
 
-/// Prepared scenes: settled, rendered, gripper added.
-fn scenes(n: usize) -> Result<Vec<(SimScene, TrialWorld)>, BenchError> {
-    let spec = SceneSpec::reference();
-    let terrain = TerrainSource::load(&spec.ground, std::path::Path::new(".")).map_err(|e| {
+/// What the trials run on: the scene, the objects (scene `i` drops object `i mod n`) and the
+/// gripper.
+#[derive(Debug, Clone)]
+pub struct BenchSetup {
+    pub spec: SceneSpec,
+    /// Resolves the ground's relative paths.
+    pub base_dir: PathBuf,
+    pub objects: Vec<Arc<ObjectModel>>,
+    pub geometry: GripperGeometry,
+    /// Name in the report line.
+    pub name: &'static str,
+}
+
+impl BenchSetup {
+    /// The reference benchmark's scene: plain plane, the reference tube and camera, a fixed
+    /// 480-step settle, the reference's two-box gripper.
+    pub fn reference() -> BenchSetup {
+        BenchSetup {
+            spec: SceneSpec::reference(),
+            base_dir: PathBuf::from("."),
+            objects: vec![Arc::new(tube_model("tube_ref", &TubeDims::default()))],
+            geometry: GripperGeometry::reference(),
+            name: "reference",
+        }
+    }
+
+    /// The scenes users label (the quickstart's `sim` stage): the `HiRISE` DTM crop of
+    /// `data_dir` at the scale-model settings (cell 0.01 m, heights × 0.25), 6 rocks, a low
+    /// sun; the reference tube and the YCB banana (V-HACD parts) in turn; the Robotiq 2F-85
+    /// (mapped to two pads) or the reference's box gripper.
+    pub fn realistic(data_dir: &Path, robotiq: bool) -> Result<BenchSetup, BenchError> {
+        let err = |message: String| BenchError::Scene { index: 0, message };
+        let spec: SceneSpec = serde_json::from_value(serde_json::json!({
+            "ground": { "type": "dem", "path": "terrain/mars_hirise/examples/data/mars_dtm.npy",
+                        "metres_per_px": 1.01, "cell_m": 0.01, "vertical_scale": 0.25 },
+            "rocks": { "count": 6, "radius_m": [0.004, 0.02] },
+            "lighting": { "sun_elevation_deg": [10, 35] },
+        }))
+        .map_err(|e| err(e.to_string()))?;
+        let view = ViewFit {
+            intrinsics: spec.camera.intrinsics.intrinsics(),
+            height_m: spec.camera.height_m,
+        };
+        let banana = convert_mesh(
+            "ycb_banana",
+            &data_dir.join(
+                "ycb/pybullet_object_models/ycb_objects/YcbBanana/textured_simple_reoriented.obj",
+            ),
+            &MeshConvert {
+                scale: MeshScale::Factor(1.0),
+                view,
+                mass_kg: None,
+                density_kg_m3: 600.0,
+                vhacd: VhacdSpec::default(),
+            },
+        )
+        .map_err(|e| err(e.to_string()))?;
+        let geometry = if robotiq {
+            GripperGeometry::from_urdf(
+                &data_dir.join("gripper/pick-place-robot/urdf/robotiq_2f_85.urdf"),
+            )
+            .map_err(|e| err(e.to_string()))?
+        } else {
+            GripperGeometry::reference()
+        };
+        Ok(BenchSetup {
+            spec,
+            base_dir: data_dir.to_owned(),
+            objects: vec![
+                Arc::new(tube_model("tube_ref", &TubeDims::default())),
+                Arc::new(banana.model),
+            ],
+            geometry,
+            name: if robotiq {
+                "realistic (DEM, 6 rocks, tube + banana, 2F-85 as pads)"
+            } else {
+                "realistic (DEM, 6 rocks, tube + banana, box gripper)"
+            },
+        })
+    }
+}
+
+/// Prepared scenes: settled, rendered, gripper added. Scenes that do not settle in view are
+/// passed over (their index is not reused), as `simulate` passes them over.
+fn scenes(setup: &BenchSetup, n: usize) -> Result<Vec<(SimScene, TrialWorld)>, BenchError> {
+    let terrain = TerrainSource::load(&setup.spec.ground, &setup.base_dir).map_err(|e| {
         BenchError::Scene {
             index: 0,
             message: e.to_string(),
         }
     })?;
-    let tube = Arc::new(tube_model("tube_ref", &TubeDims::default()));
-    (0..n as u64)
+    let made: Vec<(SimScene, TrialWorld)> = (0..(n as u64) * 2)
         .into_par_iter()
-        .map(|i| {
-            let s =
-                generate_scene(&spec, &terrain, &tube, 11, i).map_err(|e| BenchError::Scene {
-                    index: i,
-                    message: e.to_string(),
-                })?;
-            let tw = TrialWorld::new(
-                &s.snapshot,
-                GripperGeometry::reference(),
-                GripperDrive::default(),
-            );
-            Ok((s, tw))
+        .filter_map(|i| {
+            let object = &setup.objects[i as usize % setup.objects.len()];
+            let s = generate_scene(&setup.spec, &terrain, object, 11, i).ok()?;
+            let tw = TrialWorld::new(&s.snapshot, setup.geometry, GripperDrive::default());
+            Some((s, tw))
         })
-        .collect()
+        .collect();
+    if made.len() < n {
+        return Err(BenchError::Scene {
+            index: made.len() as u64,
+            message: format!(
+                "only {} of {} bench scenes settled in view",
+                made.len(),
+                n * 2
+            ),
+        });
+    }
+    Ok(made.into_iter().take(n).collect())
 }
 
 /// One random trial on a prepared scene: (success, protocol steps, simulated steps).
 fn one(scene: &SimScene, tw: &TrialWorld, t: u32, protocol: &Protocol) -> (bool, u32, u32) {
     let sampling = Sampling::default();
-    let bbox = mask_bbox(&scene.frame, 1).expect("the bench tube is visible");
+    let Some(bbox) = mask_bbox(&scene.frame, 1) else {
+        return (false, 0, 0);
+    };
     let mut rng = ChaCha8Rng::seed_from_u64(trial_seed(5, &scene.scene_id, t));
     let g = sample_grasp(&sampling, bbox, &mut rng);
     match image_to_world(&g, &scene.camera, &scene.frame.depth_m) {
@@ -98,16 +188,22 @@ fn one(scene: &SimScene, tw: &TrialWorld, t: u32, protocol: &Protocol) -> (bool,
 /// reference tube and camera, 480-step settle), first in one thread, then on all threads of
 /// the current rayon pool.
 pub fn bench_trials(scenes_n: usize, trials_per_scene: u32) -> Result<TrialsBench, BenchError> {
-    bench_trials_with(scenes_n, trials_per_scene, &Protocol::default())
+    bench_trials_with(
+        &BenchSetup::reference(),
+        scenes_n,
+        trials_per_scene,
+        &Protocol::default(),
+    )
 }
 
 /// [`bench_trials`] with another protocol (e.g. without the free-air fast-forward).
 pub fn bench_trials_with(
+    setup: &BenchSetup,
     scenes_n: usize,
     trials_per_scene: u32,
     protocol: &Protocol,
 ) -> Result<TrialsBench, BenchError> {
-    let prepared = scenes(scenes_n.max(1))?;
+    let prepared = scenes(setup, scenes_n.max(1))?;
     let work: Vec<(usize, u32)> = (0..prepared.len())
         .flat_map(|s| (0..trials_per_scene).map(move |t| (s, t)))
         .collect();
@@ -148,4 +244,134 @@ pub fn bench_trials_with(
         simulated_steps_per_trial: simulated as f64 / n,
         steps_per_s: simulated as f64 / wall,
     })
+}
+
+/// One protocol's outcomes against the exact protocol's on the same trials.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Agreement {
+    /// Which shortcuts were on.
+    pub protocol: &'static str,
+    pub trials: usize,
+    /// Trials whose outcome (success or failure) equals the exact protocol's.
+    pub agree: usize,
+    pub successes: usize,
+    /// Exact failures this protocol calls successes.
+    pub to_success: usize,
+    /// Exact successes this protocol calls failures.
+    pub to_failure: usize,
+    /// Trials per second on all cores.
+    pub trials_per_s: f64,
+    /// Mean physics steps simulated per trial.
+    pub simulated_steps_per_trial: f64,
+}
+
+/// Runs the same random trials (`trials_per_scene` on each of `scenes_n` scenes of `setup`)
+/// with the exact protocol (every step simulated) and with each decided-outcome shortcut of
+/// `base` on its own and all together, and counts how often each agrees with the exact
+/// outcome. The first row is the exact protocol itself; three controls follow it: one more
+/// still step before the descent and a start 0.1 mm higher, which should change nothing
+/// physically (the noise floor of the comparison: how far a trial's outcome hangs on
+/// perturbations that small), and the objects starting awake instead of as `base` has them.
+pub fn bench_shortcuts(
+    setup: &BenchSetup,
+    scenes_n: usize,
+    trials_per_scene: u32,
+    base: &Protocol,
+) -> Result<Vec<Agreement>, BenchError> {
+    let prepared = scenes(setup, scenes_n.max(1))?;
+    let work: Vec<(usize, u32)> = (0..prepared.len())
+        .flat_map(|s| (0..trials_per_scene).map(move |t| (s, t)))
+        .collect();
+    let exact = base.exact();
+    let variants: [(&'static str, Protocol); 8] = [
+        ("exact", exact),
+        // Controls: how much outcomes move when nothing that should matter changes (one more
+        // still step before the descent), and how much the objects' starting state matters.
+        (
+            "exact, 1 more pre-step",
+            Protocol {
+                pre_steps: exact.pre_steps + 1,
+                ..exact
+            },
+        ),
+        (
+            "exact, 0.1 mm higher",
+            Protocol {
+                approach_tip_height_m: exact.approach_tip_height_m + 1e-4,
+                ..exact
+            },
+        ),
+        (
+            "exact, objects awake",
+            Protocol {
+                settled_objects_asleep: !exact.settled_objects_asleep,
+                ..exact
+            },
+        ),
+        (
+            "free-air fast-forward",
+            Protocol {
+                free_air_margin_m: base.free_air_margin_m,
+                ..exact
+            },
+        ),
+        (
+            "shut on nothing",
+            Protocol {
+                skip_lift_when_empty: base.skip_lift_when_empty,
+                ..exact
+            },
+        ),
+        (
+            "dropped, at rest",
+            Protocol {
+                skip_rest_when_dropped: base.skip_rest_when_dropped,
+                ..exact
+            },
+        ),
+        ("all (the default)", *base),
+    ];
+    let mut reference: Vec<bool> = Vec::new();
+    let mut rows = Vec::new();
+    for (name, protocol) in variants {
+        let t0 = Instant::now();
+        let out: Vec<(bool, u32)> = work
+            .par_iter()
+            .map(|&(s, t)| {
+                let (scene, tw) = &prepared[s];
+                let (ok, _, simulated) = one(scene, tw, t, &protocol);
+                (ok, simulated)
+            })
+            .collect();
+        let secs = t0.elapsed().as_secs_f64();
+        if reference.is_empty() {
+            reference = out.iter().map(|o| o.0).collect();
+        }
+        let n = out.len();
+        let agree = out
+            .iter()
+            .zip(&reference)
+            .filter(|(o, e)| o.0 == **e)
+            .count();
+        rows.push(Agreement {
+            protocol: name,
+            trials: n,
+            agree,
+            successes: out.iter().filter(|o| o.0).count(),
+            to_success: out
+                .iter()
+                .zip(&reference)
+                .filter(|(o, e)| o.0 && !**e)
+                .count(),
+            to_failure: out
+                .iter()
+                .zip(&reference)
+                .filter(|(o, e)| !o.0 && **e)
+                .count(),
+            trials_per_s: n as f64 / secs,
+            simulated_steps_per_trial: out.iter().map(|o| f64::from(o.1)).sum::<f64>()
+                / n.max(1) as f64,
+        });
+    }
+    Ok(rows)
 }

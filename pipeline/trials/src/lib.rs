@@ -17,7 +17,10 @@
 //!   the skipped lift when the pads shut on nothing (`Protocol::skip_lift_when_empty`) and
 //!   the rest of the lift and hold skipped once the object is out of the pads' reach for good
 //!   (`Protocol::skip_rest_when_dropped`). All count the skipped steps in `steps` as the
-//!   reference does; `TrialOutcome::simulated_steps` has the steps really taken.
+//!   reference does; `TrialOutcome::simulated_steps` has the steps really taken. Each trial
+//!   starts with the settled objects asleep (`Protocol::settled_objects_asleep`). How often
+//!   each shortcut keeps the exact protocol's outcome on the scenes users label is measured
+//!   by `grasp bench shortcuts` ([`bench::bench_shortcuts`]).
 //! - [`label`]: the reference's Monte-Carlo sampling (w, pixel ~ N(bbox centre, σ), θ) and
 //!   the `grasps` rows (`label_source = "sim_trial"`, with the `trial` details).
 //! - [`catalog`]: scenes are **regenerated** from the `simulate` stage's params and index
@@ -26,7 +29,9 @@
 //!   the `executions` table of [`execute::EXECUTIONS`]).
 //! - [`record`]: debug recording of a trial as PNG frames from an oblique camera.
 //! - [`stage`]: the `label` and `execute` stage kinds.
-//! - [`bench`]: trials per second for `grasp bench trials`.
+//! - [`bench`]: trials per second for `grasp bench trials` (the reference's bench scene, or
+//!   the realistic one: DEM, rocks, a tube and a YCB banana, the 2F-85), and the shortcuts'
+//!   agreement with the exact protocol for `grasp bench shortcuts`.
 //!
 //! A pipeline:
 //!

@@ -169,8 +169,9 @@ struct SceneResult {
 impl StageKind for LabelStage {
     type Params = LabelParams;
     const KIND: &'static str = "label";
-    /// 2: `grasps.trial.simulated_to`.
-    const VERSION: u32 = 2;
+    /// 2: `grasps.trial.simulated_to`. 3: trials start with the settled objects asleep;
+    /// rolling friction for every contact pair.
+    const VERSION: u32 = 3;
     /// Grasps only: the scenes are the `simulate` stage's, read from it (no stage republishes
     /// another's table).
     const WRITES: &'static [grasp_engine::Output] =
@@ -434,8 +435,8 @@ pub struct ExecuteStage;
 impl StageKind for ExecuteStage {
     type Params = ExecuteParams;
     const KIND: &'static str = "execute";
-    /// 2: `executions.simulated_to`.
-    const VERSION: u32 = 2;
+    /// 2: `executions.simulated_to`. 3: as `label`'s 3.
+    const VERSION: u32 = 3;
     const WRITES: &'static [grasp_engine::Output] =
         &[grasp_engine::Output::Table(crate::execute::EXECUTIONS)];
 

@@ -111,6 +111,16 @@ pub struct Protocol {
     /// rise at that point.
     #[serde(default = "d_true")]
     pub skip_rest_when_dropped: bool,
+    /// Each trial starts with the scene's objects asleep (default true): at rest where the
+    /// settle left them, as Bullet deactivates a body that has been still, until the gripper
+    /// (or anything moving) touches them. The settle stops once an object is calm (under 5
+    /// mm/s and 0.1 rad/s), not still, so without this it creeps on a slope during the
+    /// approach, and the free-air fast-forward, which keeps the world as the snapshot left
+    /// it, no longer matches every step simulated (measured on the realistic scenes: 19 of
+    /// 2,048 outcomes differed with the objects awake; see `grasp bench shortcuts`). Not a
+    /// shortcut: [`Protocol::exact`] keeps it, since it defines the trial's starting state.
+    #[serde(default = "d_true")]
+    pub settled_objects_asleep: bool,
 }
 
 /// See [`Protocol::solver_mode`].
@@ -347,6 +357,13 @@ impl TrialWorld {
         mut hook: Option<StepHook<'_>>,
     ) -> TrialOutcome {
         let mut world = self.snapshot.restore();
+        if protocol.settled_objects_asleep {
+            for o in &world.objects {
+                if let Some(b) = world.physics.bodies.get_mut(o.body) {
+                    b.sleep();
+                }
+            }
+        }
         let g = self.gripper;
         let full = protocol.exact();
         let pr = if hook.is_some() { &full } else { protocol };

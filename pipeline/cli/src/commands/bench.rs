@@ -73,6 +73,30 @@ pub enum BenchWhat {
         /// shortcuts): the reference's way of running the protocol.
         #[arg(long)]
         exact: bool,
+        /// `reference` (the anchor's plane, tube and box gripper) or `realistic` (the
+        /// quickstart's scenes: the `HiRISE` DEM, 6 rocks, the tube and the YCB banana, from the
+        /// sample data; compare with the anchor's `--ground dem --rocks 6`).
+        #[arg(long, default_value = "reference")]
+        scene: String,
+        /// On the realistic scene: `robotiq` (the 2F-85 URDF, as `label` maps it) or `box` (the
+        /// reference's two-box gripper, the anchor's).
+        #[arg(long, default_value = "robotiq")]
+        gripper: String,
+    },
+    /// Each decided-outcome shortcut of the trial protocol against the exact protocol (every
+    /// step simulated) on the same random trials: outcomes that agree, flips either way, and
+    /// the speed of each. The headline is the agreement of the default (all shortcuts on).
+    Shortcuts {
+        #[arg(long, default_value_t = 64)]
+        scenes: usize,
+        #[arg(long, default_value_t = 32)]
+        trials_per_scene: u32,
+        /// As for `trials`.
+        #[arg(long, default_value = "realistic")]
+        scene: String,
+        /// As for `trials`.
+        #[arg(long, default_value = "robotiq")]
+        gripper: String,
     },
     /// Training images per second (`SGD` step, `MSE` loss) and inference images per second,
     /// all cores (reference: `../shared/anchors/bench_torch_train.py`, PyTorch with oneDNN).
@@ -106,6 +130,21 @@ fn bench_scene(name: &str) -> Result<grasp_sim::bench::BenchScene> {
         other => anyhow::bail!(
             "unknown bench scene `{other}` (reference, reference-unshadowed, default)"
         ),
+    })
+}
+
+/// The trials benchmarks' scene and gripper, by name.
+fn trials_setup(scene: &str, gripper: &str) -> Result<grasp_trials::bench::BenchSetup> {
+    use grasp_trials::bench::BenchSetup;
+    let robotiq = match gripper {
+        "robotiq" => true,
+        "box" => false,
+        other => anyhow::bail!("unknown bench gripper `{other}` (robotiq, box)"),
+    };
+    Ok(match scene {
+        "reference" => BenchSetup::reference(),
+        "realistic" => BenchSetup::realistic(&crate::sample_data_dir(), robotiq)?,
+        other => anyhow::bail!("unknown trials bench scene `{other}` (reference, realistic)"),
     })
 }
 
@@ -233,10 +272,19 @@ pub fn bench(args: &BenchArgs) -> Result<()> {
             scenes,
             trials_per_scene,
             exact,
+            scene,
+            gripper,
         } => {
             let protocol = grasp_trials::trial::Protocol::default();
             let protocol = if *exact { protocol.exact() } else { protocol };
-            let b = grasp_trials::bench::bench_trials_with(*scenes, *trials_per_scene, &protocol)?;
+            let setup = trials_setup(scene, gripper)?;
+            let b = grasp_trials::bench::bench_trials_with(
+                &setup,
+                *scenes,
+                *trials_per_scene,
+                &protocol,
+            )?;
+            writeln!(out, "scene: {}", setup.name)?;
             writeln!(
                 out,
                 "{} trials ({scenes} scenes × {trials_per_scene}); success rate {:.3}; {:.1} steps per trial, {:.1} simulated; {:.0} physics steps per s",
@@ -256,6 +304,53 @@ pub fn bench(args: &BenchArgs) -> Result<()> {
                 b.threads, b.all_cores_per_s
             )?;
             writeln!(out, "trials: {:.2} per s", b.one_core_per_s)?;
+        }
+        BenchWhat::Shortcuts {
+            scenes,
+            trials_per_scene,
+            scene,
+            gripper,
+        } => {
+            let setup = trials_setup(scene, gripper)?;
+            let rows = grasp_trials::bench::bench_shortcuts(
+                &setup,
+                *scenes,
+                *trials_per_scene,
+                &grasp_trials::trial::Protocol::default(),
+            )?;
+            writeln!(out, "scene: {}", setup.name)?;
+            writeln!(
+                out,
+                "{:<22} {:>7} {:>9} {:>10} {:>11} {:>11} {:>9} {:>10}",
+                "protocol",
+                "trials",
+                "agree %",
+                "successes",
+                "→ success",
+                "→ failure",
+                "trials/s",
+                "steps/trial"
+            )?;
+            for r in &rows {
+                writeln!(
+                    out,
+                    "{:<22} {:>7} {:>9.2} {:>10} {:>11} {:>11} {:>9.1} {:>10.1}",
+                    r.protocol,
+                    r.trials,
+                    100.0 * r.agree as f64 / r.trials.max(1) as f64,
+                    r.successes,
+                    r.to_success,
+                    r.to_failure,
+                    r.trials_per_s,
+                    r.simulated_steps_per_trial
+                )?;
+            }
+            let all = rows.last().expect("eight protocols");
+            writeln!(
+                out,
+                "shortcuts: {:.2} percent agreement",
+                100.0 * all.agree as f64 / all.trials.max(1) as f64
+            )?;
         }
         BenchWhat::Train {
             arch,
