@@ -362,15 +362,15 @@ fn collider_material(b: ColliderBuilder, m: Material) -> ColliderBuilder {
         .user_data(rolling_friction_user_data(m.rolling_friction))
 }
 
-/// A collider's rolling friction, m, as its `user_data` carries it (the low 32 bits: the
-/// `f32`'s bits). Rapier has no rolling friction of its own; colliders that do not set it (a
+/// A collider's rolling friction, m, as its `user_data` carries it (the low 64 bits: the
+/// `f64`'s bits). Rapier has no rolling friction of its own; colliders that do not set it (a
 /// gripper's, say) have none, as in Bullet, whose default is 0.
 pub fn rolling_friction_user_data(rolling_friction_m: f64) -> u128 {
-    u128::from((rolling_friction_m as f32).to_bits())
+    u128::from(rolling_friction_m.to_bits())
 }
 
-fn collider_rolling_friction(c: &rapier3d::geometry::Collider) -> f32 {
-    f32::from_bits(c.user_data as u32)
+fn collider_rolling_friction(c: &rapier3d::geometry::Collider) -> f64 {
+    f64::from_bits(c.user_data as u64)
 }
 
 /// Bullet's rolling friction, which rapier lacks, for every contact pair: an angular impulse
@@ -383,7 +383,10 @@ fn collider_rolling_friction(c: &rapier3d::geometry::Collider) -> f32 {
 /// iterations; here it is one pass after the solve, manifold by manifold, which gives the same
 /// deceleration (r·N / I) for a body rolling on the ground. Without it a tube dropped on a
 /// plane rolls on at its landing speed for good.
-fn apply_rolling_friction(ph: &mut PhysicsWorld) {
+///
+/// Pairs are visited body by body, `first` (the scene's objects) before every other awake
+/// dynamic body, each pair once.
+fn apply_rolling_friction(ph: &mut PhysicsWorld, first: &[RigidBodyHandle]) {
     struct Work {
         b1: Option<RigidBodyHandle>,
         b2: Option<RigidBodyHandle>,
@@ -391,7 +394,32 @@ fn apply_rolling_friction(ph: &mut PhysicsWorld) {
         limit: f32,
     }
     let mut work: Vec<Work> = Vec::new();
-    for pair in ph.narrow_phase.contact_pairs() {
+    // The pairs of the awake dynamic bodies, each once, through each collider's own pairs
+    // (the narrow phase's list of all pairs also yields pairs no longer in contact whose
+    // manifolds still hold old impulses).
+    let mut pairs = Vec::new();
+    let mut seen = std::collections::HashSet::new();
+    let rest = ph
+        .bodies
+        .iter()
+        .map(|(h, _)| h)
+        .filter(|h| !first.contains(h));
+    for h in first.iter().copied().chain(rest) {
+        let Some(b) = ph.bodies.get(h) else {
+            continue;
+        };
+        if !b.is_dynamic() || b.is_sleeping() {
+            continue;
+        }
+        for &c in b.colliders() {
+            for pair in ph.narrow_phase.contact_pairs_with(c) {
+                if seen.insert((pair.collider1, pair.collider2)) {
+                    pairs.push(pair);
+                }
+            }
+        }
+    }
+    for pair in pairs {
         let Some(contact) = pair.rigid() else {
             continue;
         };
@@ -401,8 +429,8 @@ fn apply_rolling_friction(ph: &mut PhysicsWorld) {
         ) else {
             continue;
         };
-        let r = collider_rolling_friction(c1) * c2.friction()
-            + collider_rolling_friction(c2) * c1.friction();
+        let r = collider_rolling_friction(c1) * f64::from(c2.friction())
+            + collider_rolling_friction(c2) * f64::from(c1.friction());
         if r <= 0.0 {
             continue;
         }
@@ -422,7 +450,7 @@ fn apply_rolling_friction(ph: &mut PhysicsWorld) {
                     b1,
                     b2,
                     normal: m.data.normal,
-                    limit: r * jn,
+                    limit: r as f32 * jn,
                 });
             }
         }
@@ -449,10 +477,16 @@ fn apply_rolling_friction(ph: &mut PhysicsWorld) {
             continue;
         }
         let impulse = w.limit.min(speed / k);
-        if let Some(b) = w.b1.and_then(|h| ph.bodies.get_mut(h)) {
+        // Only bodies that turn (a pad with locked rotations has no angular inverse inertia):
+        // setting a velocity marks the body changed for rapier.
+        if dw1 != Vec3::ZERO
+            && let Some(b) = w.b1.and_then(|h| ph.bodies.get_mut(h))
+        {
             b.set_angvel(w1 - dw1 * impulse, false);
         }
-        if let Some(b) = w.b2.and_then(|h| ph.bodies.get_mut(h)) {
+        if dw2 != Vec3::ZERO
+            && let Some(b) = w.b2.and_then(|h| ph.bodies.get_mut(h))
+        {
             b.set_angvel(w2 + dw2 * impulse, false);
         }
     }
@@ -531,7 +565,8 @@ impl SimWorld {
     /// One physics step, then rolling friction (see [`Material::rolling_friction`]).
     pub fn step(&mut self) {
         self.physics.step();
-        apply_rolling_friction(&mut self.physics);
+        let objects: Vec<RigidBodyHandle> = self.objects.iter().map(|o| o.body).collect();
+        apply_rolling_friction(&mut self.physics, &objects);
         self.steps += 1;
     }
 

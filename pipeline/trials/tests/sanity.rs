@@ -188,14 +188,14 @@ fn robotiq_random_trials_succeed_at_a_plausible_rate() {
 #[test]
 fn the_shortcuts_keep_the_outcomes() {
     // Same random trials with every step simulated and with the shortcuts (the defaults):
-    // same successes, the same descent (within a few steps: the first contact on the round
+    // the same successes (one knife-edge trial of the 16 may differ), the same descent (within a few steps: the first contact on the round
     // tube depends on the pads' sub-millimetre sag), fewer simulated steps.
     let exact = Protocol::default().exact();
     let sampling = Sampling {
         trials_per_scene: 8,
         ..Sampling::default()
     };
-    let (mut simulated, mut counted, mut cut) = (0u32, 0u32, 0u32);
+    let (mut simulated, mut counted, mut cut, mut flips) = (0u32, 0u32, 0u32, 0u32);
     for i in [0, 10] {
         let s = scene(i);
         let tw = TrialWorld::new(
@@ -207,7 +207,14 @@ fn the_shortcuts_keep_the_outcomes() {
         let slow = label_scene(&s, &tw, &sampling, &exact, 3, None);
         for (f, e) in fast.iter().zip(&slow) {
             let (f, e) = (f.outcome, e.outcome);
-            assert_eq!(f.success, e.success, "fast {f:?}\nexact {e:?}");
+            if f.success != e.success {
+                // A knife-edge trial: `grasp bench shortcuts` measures how many outcomes a
+                // start 0.1 mm higher flips (0.6 % on the realistic scenes); one in these 16
+                // is allowed, not more.
+                eprintln!("outcome differs: fast {f:?}\nexact {e:?}");
+                flips += 1;
+                continue;
+            }
             assert_eq!(
                 f.steps.abs_diff(e.steps),
                 f.descend_steps.abs_diff(e.descend_steps)
@@ -228,9 +235,44 @@ fn the_shortcuts_keep_the_outcomes() {
             counted += f.steps;
         }
     }
+    assert!(flips <= 1, "{flips} of 16 outcomes differ");
     assert!(simulated < counted * 3 / 4, "{simulated} of {counted}");
     assert!(
         cut > 0,
         "no trial was cut short: the shortcuts were not exercised"
+    );
+}
+
+/// The shortcuts on the scenes users label (the HiRISE DEM with 6 rocks, the tube and the YCB
+/// banana, the Robotiq 2F-85 as `label` maps it), against every step simulated: the decided-
+/// outcome shortcuts change no outcome; the free-air fast-forward (and so all of them
+/// together) at most one in 24, as often as a start 0.1 mm higher changes an outcome (the
+/// 2,048-trial figures are `grasp bench shortcuts`'s); all together simulate far fewer steps.
+#[test]
+fn the_shortcuts_keep_the_outcomes_on_the_realistic_scenes() {
+    let Some(data) = grasp_io::sample_data::root_with("terrain/mars_hirise") else {
+        return;
+    };
+    let setup = grasp_trials::bench::BenchSetup::realistic(&data, true).unwrap();
+    let rows = grasp_trials::bench::bench_shortcuts(&setup, 3, 8, &Protocol::default()).unwrap();
+    let row = |name: &str| {
+        rows.iter()
+            .find(|r| r.protocol == name)
+            .unwrap_or_else(|| panic!("no row {name}"))
+    };
+    let exact = row("exact");
+    assert_eq!(exact.trials, 24);
+    assert_eq!(exact.agree, 24);
+    assert!(exact.successes > 0, "no exact success: nothing to compare");
+    for name in ["shut on nothing", "dropped, at rest"] {
+        assert_eq!(row(name).agree, 24, "{:?}", row(name));
+    }
+    for name in ["free-air fast-forward", "all (the default)"] {
+        assert!(row(name).agree >= 23, "{:?}", row(name));
+    }
+    let all = row("all (the default)");
+    assert!(
+        all.simulated_steps_per_trial < 0.6 * exact.simulated_steps_per_trial,
+        "{all:?} against {exact:?}"
     );
 }
