@@ -624,7 +624,7 @@ fn generate_attempt(
                     if hi - lo > 2.0 * half {
                         v.clamp(lo + half, hi - half)
                     } else {
-                        (lo + hi) / 2.0
+                        f64::midpoint(lo, hi)
                     }
                 };
                 x = keep(x, x0, x1, half[0].max(half[1]));

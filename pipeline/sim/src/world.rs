@@ -394,9 +394,11 @@ fn apply_rolling_friction(ph: &mut PhysicsWorld, first: &[RigidBodyHandle]) {
         limit: f32,
     }
     let mut work: Vec<Work> = Vec::new();
-    // The pairs of the awake dynamic bodies, each once, through each collider's own pairs
-    // (the narrow phase's list of all pairs also yields pairs no longer in contact whose
-    // manifolds still hold old impulses).
+    // The pairs of the awake dynamic bodies, each once, through each collider's own pairs.
+    // (Walking the narrow phase's list of all pairs instead gave manifolds with impulses that
+    // no collider's own pairs list, and changed settled scenes.) On triangle-mesh grounds
+    // most manifold points report no normal impulse after the step, so there the torque is
+    // mostly missing: an open finding, see `rolling_friction_of_every_pair_...` in the tests.
     let mut pairs = Vec::new();
     let mut seen = std::collections::HashSet::new();
     let rest = ph

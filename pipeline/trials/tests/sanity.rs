@@ -243,7 +243,7 @@ fn the_shortcuts_keep_the_outcomes() {
     );
 }
 
-/// The shortcuts on the scenes users label (the HiRISE DEM with 6 rocks, the tube and the YCB
+/// The shortcuts on the scenes users label (the `HiRISE` DEM with 6 rocks, the tube and the YCB
 /// banana, the Robotiq 2F-85 as `label` maps it), against every step simulated: the decided-
 /// outcome shortcuts change no outcome; the free-air fast-forward (and so all of them
 /// together) at most one in 24, as often as a start 0.1 mm higher changes an outcome (the
