@@ -11,6 +11,16 @@ fn tube() -> Arc<grasp_sim::objects::ObjectModel> {
     Arc::new(tube_model("tube_ref", &TubeDims::default()))
 }
 
+/// Height of object 0's centre above the ground under it, metres.
+fn centre_above_ground_m(s: &grasp_sim::scene::SimScene) -> f64 {
+    let (p, _) = s.world.object_pose(0);
+    f64::from(p.z)
+        - s.world
+            .scene
+            .terrain
+            .height_at(f64::from(p.x), f64::from(p.y))
+}
+
 fn terrain(spec: &SceneSpec) -> TerrainSource {
     TerrainSource::load(&spec.ground, std::path::Path::new(".")).unwrap()
 }
@@ -178,15 +188,9 @@ fn the_mars_dem_becomes_a_scale_model_and_a_tube_settles_on_it() {
         ..SceneSpec::default()
     };
     let s = generate_scene(&spec, &t, &tube(), 1, 0).unwrap();
-    let (p, _) = s.world.object_pose(0);
-    let ground_z = s
-        .world
-        .scene
-        .terrain
-        .height_at(f64::from(p.x), f64::from(p.y));
     // Resting on it, from both sides: the 2 cm tube's axis about its radius above the ground
     // (neither floating nor sunk in).
-    let above = f64::from(p.z) - ground_z;
+    let above = centre_above_ground_m(&s);
     assert!(
         (0.005..0.03).contains(&above),
         "resting on the terrain: axis {above} m above it"
@@ -198,21 +202,7 @@ fn the_mars_dem_becomes_a_scale_model_and_a_tube_settles_on_it() {
 fn a_16_bit_png_heightmap_loads_with_its_height_scale() {
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("hm.png");
-    let (w, h) = (5u32, 4u32);
-    let mut data = Vec::new();
-    for r in 0..h {
-        for c in 0..w {
-            let v = (r * 1000 + c * 100) as u16;
-            data.extend_from_slice(&v.to_be_bytes());
-        }
-    }
-    {
-        let file = std::fs::File::create(&p).unwrap();
-        let mut enc = png::Encoder::new(file, w, h);
-        enc.set_color(png::ColorType::Grayscale);
-        enc.set_depth(png::BitDepth::Sixteen);
-        enc.write_header().unwrap().write_image_data(&data).unwrap();
-    }
+    write_grey16(&p, 5, 4, |c, r| (r * 1000 + c * 100) as u16);
     let ground = GroundSpec::Heightmap {
         path: p,
         cell_m: 0.1,
@@ -261,20 +251,26 @@ fn depth_noise_makes_stereo_holes_at_edges() {
     assert!((sd - 0.00016).abs() < 0.00003, "σ {sd}");
 }
 
-/// Spins the reference tube up to `speed_mps` rolling on the Mars plane and returns its
-/// angular speed after `steps` steps.
-fn roll(rolling_friction: f64, speed_mps: f32, steps: u32) -> f32 {
+/// The reference tube on a plane under `gravity`, lying along y one radius up (it rolls along
+/// x), after 24 steps to rest, then given `speed_mps` along x rolling without slipping:
+/// the world and the tube's body.
+fn rolling_tube(
+    spec: &grasp_sim::world::PhysicsSpec,
+    gravity: grasp_sim::math::Vec3,
+    speed_mps: f32,
+) -> (
+    grasp_sim::world::SimWorld,
+    rapier3d::prelude::RigidBodyHandle,
+) {
     use grasp_sim::math::{Quat, Vec3};
-    use grasp_sim::world::{PhysicsSpec, SimWorld, StaticScene};
-    let mut spec = PhysicsSpec::default();
-    spec.object.rolling_friction = rolling_friction;
+    use grasp_sim::world::{SimWorld, StaticScene};
     let scene = StaticScene {
         terrain: grasp_sim::terrain::Terrain::plane(false),
         rocks: Vec::new(),
         regolith_offset_m: grasp_sim::math::Vec2::ZERO,
     };
-    let mut w = SimWorld::new(&spec, scene);
-    // Lying along y, one radius up: it rolls along x.
+    let mut w = SimWorld::new(spec, scene);
+    w.physics.gravity = gravity;
     let i = w.add_object(
         tube(),
         Vec3::new(0.0, 0.0, 0.01),
@@ -288,6 +284,16 @@ fn roll(rolling_friction: f64, speed_mps: f32, steps: u32) -> f32 {
     let rb = w.physics.bodies.get_mut(body).unwrap();
     rb.set_linvel(Vec3::new(speed_mps, 0.0, 0.0), true);
     rb.set_angvel(Vec3::new(0.0, speed_mps / 0.01, 0.0), true);
+    (w, body)
+}
+
+/// Spins the reference tube up to `speed_mps` rolling on the Mars plane and returns its
+/// angular speed after `steps` steps.
+fn roll(rolling_friction: f64, speed_mps: f32, steps: u32) -> f32 {
+    let mut spec = grasp_sim::world::PhysicsSpec::default();
+    spec.object.rolling_friction = rolling_friction;
+    let g = grasp_sim::math::Vec3::new(0.0, 0.0, -3.71);
+    let (mut w, body) = rolling_tube(&spec, g, speed_mps);
     for _ in 0..steps {
         w.step();
     }
@@ -315,19 +321,25 @@ fn ramp_png(dir: &std::path::Path) -> (std::path::PathBuf, f64) {
     let p = dir.join("ramp.png");
     let n = 41u32;
     let drop_m = 0.4 * 15f64.to_radians().tan();
+    write_grey16(&p, n, n, |c, _r| {
+        ((n - 1 - c) as f64 / f64::from(n - 1) * 65535.0).round() as u16
+    });
+    (p, drop_m)
+}
+
+/// Writes a `w × h` 16-bit grey PNG whose pixel (column, row) is `value(c, r)`.
+fn write_grey16(path: &std::path::Path, w: u32, h: u32, value: impl Fn(u32, u32) -> u16) {
     let mut data = Vec::new();
-    for _r in 0..n {
-        for c in 0..n {
-            let v = ((n - 1 - c) as f64 / f64::from(n - 1) * 65535.0).round() as u16;
-            data.extend_from_slice(&v.to_be_bytes());
+    for r in 0..h {
+        for c in 0..w {
+            data.extend_from_slice(&value(c, r).to_be_bytes());
         }
     }
-    let file = std::fs::File::create(&p).unwrap();
-    let mut enc = png::Encoder::new(file, n, n);
+    let file = std::fs::File::create(path).unwrap();
+    let mut enc = png::Encoder::new(file, w, h);
     enc.set_color(png::ColorType::Grayscale);
     enc.set_depth(png::BitDepth::Sixteen);
     enc.write_header().unwrap().write_image_data(&data).unwrap();
-    (p, drop_m)
 }
 
 /// Regression (scenes lost on the DEM: tubes rolled off the patch or out of the view). On a
@@ -366,15 +378,10 @@ fn a_tube_rolling_off_the_patch_stops_in_the_rim_and_stays_in_view() {
         }
         let s = generate_scene(&rimmed, &tr, &obj, 5, index)
             .unwrap_or_else(|e| panic!("scene {index} with the rim: {e}"));
-        let (p, _) = s.world.object_pose(0);
-        let ground = s
-            .world
-            .scene
-            .terrain
-            .height_at(f64::from(p.x), f64::from(p.y));
+        let above = centre_above_ground_m(&s);
         assert!(
-            (0.003..0.03).contains(&(f64::from(p.z) - ground)),
-            "scene {index}: resting on the ground at {p:?}"
+            (0.003..0.03).contains(&above),
+            "scene {index}: resting on the ground, centre {above} m above it"
         );
         assert!(s.frame.mask_count(1) > 300, "scene {index}: in view");
     }
@@ -387,33 +394,13 @@ fn a_tube_rolling_off_the_patch_stops_in_the_rim_and_stays_in_view() {
 /// Rolls the reference tube across a `slope_deg` slope (gravity tilted towards +x) from
 /// 0.1 m/s, as `tests/physics/pybullet_rolling.py` does: (distance rolled, m; time to stop, s).
 fn roll_to_stop(tube_rolling_m: f64, ground_rolling_m: f64, slope_deg: f64) -> (f64, Option<f64>) {
-    use grasp_sim::math::{Quat, Vec3};
-    use grasp_sim::world::{PhysicsSpec, SimWorld, StaticScene};
-    let mut spec = PhysicsSpec::default();
+    let mut spec = grasp_sim::world::PhysicsSpec::default();
     spec.object.rolling_friction = tube_rolling_m;
     spec.ground.rolling_friction = ground_rolling_m;
-    let scene = StaticScene {
-        terrain: grasp_sim::terrain::Terrain::plane(false),
-        rocks: Vec::new(),
-        regolith_offset_m: grasp_sim::math::Vec2::ZERO,
-    };
-    let mut w = SimWorld::new(&spec, scene);
     let a = slope_deg.to_radians();
-    w.physics.gravity = Vec3::new((3.71 * a.sin()) as f32, 0.0, -(3.71 * a.cos()) as f32);
-    let i = w.add_object(
-        tube(),
-        Vec3::new(0.0, 0.0, 0.01),
-        Quat::from_rotation_x(std::f32::consts::FRAC_PI_2),
-        1,
-    );
-    for _ in 0..24 {
-        w.step();
-    }
-    let body = w.objects[i].body;
+    let g = grasp_sim::math::Vec3::new((3.71 * a.sin()) as f32, 0.0, -(3.71 * a.cos()) as f32);
+    let (mut w, body) = rolling_tube(&spec, g, 0.1);
     let x0 = w.physics.bodies[body].translation().x;
-    let rb = w.physics.bodies.get_mut(body).unwrap();
-    rb.set_linvel(Vec3::new(0.1, 0.0, 0.0), true);
-    rb.set_angvel(Vec3::new(0.0, 10.0, 0.0), true);
     let mut calm = 0;
     let mut stopped = None;
     for n in 1..=2400u32 {
