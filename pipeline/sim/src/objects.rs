@@ -207,12 +207,22 @@ pub struct ViewFit {
 }
 
 impl ViewFit {
+    /// The footprint's width and height per metre of camera height.
+    fn footprint_per_m(&self) -> (f64, f64) {
+        let k = &self.intrinsics;
+        (f64::from(k.width_px) / k.fx, f64::from(k.height_px) / k.fy)
+    }
+
     /// Shorter side of the ground footprint of a straight-down camera, metres.
     pub fn footprint_short_side_m(&self) -> f64 {
-        let k = &self.intrinsics;
-        let w = f64::from(k.width_px) / k.fx;
-        let h = f64::from(k.height_px) / k.fy;
+        let (w, h) = self.footprint_per_m();
         w.min(h) * self.height_m
+    }
+
+    /// Longer side of the ground footprint of a straight-down camera, metres.
+    pub fn footprint_long_side_m(&self) -> f64 {
+        let (w, h) = self.footprint_per_m();
+        w.max(h) * self.height_m
     }
 }
 

@@ -16,7 +16,7 @@ use grasp_schema::{Image, SceneRecord, SimEnv};
 
 use crate::camera::{Camera, Intrinsics};
 use crate::math::{DVec3, Quat, Vec2, Vec3};
-use crate::objects::ObjectModel;
+use crate::objects::{ObjectModel, ViewFit};
 use crate::raster::{Frame, Haze, Lighting, Renderer};
 use crate::stage::TubeSet;
 use crate::terrain::{GroundSpec, RockSpec, TerrainSource, make_rocks};
@@ -598,37 +598,33 @@ fn generate_attempt(
             let (p, _) = world.object_pose(0);
             let p = p.as_dvec3();
             let (mut x, mut y) = (p.x, p.y);
+            let view = ViewFit {
+                intrinsics: spec.camera.intrinsics.intrinsics(),
+                height_m: spec.camera.height_m,
+            };
             if spec.camera.aim_offset_m > 0.0 {
-                let k = spec.camera.intrinsics.intrinsics();
-                let half_view_m = (f64::from(k.width_px) / k.fx).min(f64::from(k.height_px) / k.fy)
-                    * spec.camera.height_m
-                    / 2.0;
-                let room_m = (half_view_m - radius - 0.005).max(0.0);
+                let room_m = (view.footprint_short_side_m() / 2.0 - radius - 0.005).max(0.0);
                 let (u, v): (f64, f64) = (rng.random(), rng.random());
                 let r = spec.camera.aim_offset_m.min(room_m) * u.sqrt();
                 x += r * (tau * v).cos();
                 y += r * (tau * v).sin();
             }
-            // Keep the view on the ground: a straight-down footprint of half-size
-            // h·(w/2fx, h/2fy), widened by the tilt's shift, inside the terrain's extent.
+            // Keep the view on the ground: a straight-down footprint (its longer half-side,
+            // since the camera may turn), widened by the tilt's shift, inside the terrain's
+            // extent.
             if let Some(g) = &world.scene.terrain.grid {
-                let k = spec.camera.intrinsics.intrinsics();
-                let h = spec.camera.height_m;
-                let shift = h * spec.camera.tilt_deg[1].to_radians().tan();
-                let half = [
-                    h * f64::from(k.width_px) / (2.0 * k.fx) + shift,
-                    h * f64::from(k.height_px) / (2.0 * k.fy) + shift,
-                ];
+                let shift = view.height_m * spec.camera.tilt_deg[1].to_radians().tan();
+                let half = view.footprint_long_side_m() / 2.0 + shift;
                 let [x0, y0, x1, y1] = g.extent();
-                let keep = |v: f64, lo: f64, hi: f64, half: f64| {
+                let keep = |v: f64, lo: f64, hi: f64| {
                     if hi - lo > 2.0 * half {
                         v.clamp(lo + half, hi - half)
                     } else {
                         f64::midpoint(lo, hi)
                     }
                 };
-                x = keep(x, x0, x1, half[0].max(half[1]));
-                y = keep(y, y0, y1, half[0].max(half[1]));
+                x = keep(x, x0, x1);
+                y = keep(y, y0, y1);
             }
             DVec3::new(x, y, world.scene.terrain.height_at(x, y))
         }

@@ -373,6 +373,15 @@ fn collider_rolling_friction(c: &rapier3d::geometry::Collider) -> f64 {
     f64::from_bits(c.user_data as u64)
 }
 
+/// `h` when it is a dynamic body that is awake (one that rolling friction can turn).
+fn awake_dynamic(ph: &PhysicsWorld, h: Option<RigidBodyHandle>) -> Option<RigidBodyHandle> {
+    h.filter(|&h| {
+        ph.bodies
+            .get(h)
+            .is_some_and(|b| b.is_dynamic() && !b.is_sleeping())
+    })
+}
+
 /// Bullet's rolling friction, which rapier lacks, for every contact pair: an angular impulse
 /// against the bodies' relative rolling (their relative angular velocity less the part about
 /// the contact normal, which rapier's twist friction covers) of at most `r · Jₙ` per manifold
@@ -384,9 +393,9 @@ fn collider_rolling_friction(c: &rapier3d::geometry::Collider) -> f64 {
 /// deceleration (r·N / I) for a body rolling on the ground. Without it a tube dropped on a
 /// plane rolls on at its landing speed for good.
 ///
-/// Pairs are visited body by body, `first` (the scene's objects) before every other awake
-/// dynamic body, each pair once.
-fn apply_rolling_friction(ph: &mut PhysicsWorld, first: &[RigidBodyHandle]) {
+/// Pairs are visited body by body, the scene's `objects` before every other awake dynamic
+/// body, each pair once.
+fn apply_rolling_friction(ph: &mut PhysicsWorld, objects: &[WorldObject]) {
     struct Work {
         b1: Option<RigidBodyHandle>,
         b2: Option<RigidBodyHandle>,
@@ -401,19 +410,13 @@ fn apply_rolling_friction(ph: &mut PhysicsWorld, first: &[RigidBodyHandle]) {
     // mostly missing: an open finding, see `rolling_friction_of_every_pair_...` in the tests.
     let mut pairs = Vec::new();
     let mut seen = std::collections::HashSet::new();
-    let rest = ph
-        .bodies
-        .iter()
-        .map(|(h, _)| h)
-        .filter(|h| !first.contains(h));
-    for h in first.iter().copied().chain(rest) {
-        let Some(b) = ph.bodies.get(h) else {
+    let is_object = |h: &RigidBodyHandle| objects.iter().any(|o| o.body == *h);
+    let rest = ph.bodies.iter().map(|(h, _)| h).filter(|h| !is_object(h));
+    for h in objects.iter().map(|o| o.body).chain(rest) {
+        let Some(b) = awake_dynamic(ph, Some(h)) else {
             continue;
         };
-        if !b.is_dynamic() || b.is_sleeping() {
-            continue;
-        }
-        for &c in b.colliders() {
+        for &c in ph.bodies[b].colliders() {
             for pair in ph.narrow_phase.contact_pairs_with(c) {
                 if seen.insert((pair.collider1, pair.collider2)) {
                     pairs.push(pair);
@@ -436,12 +439,10 @@ fn apply_rolling_friction(ph: &mut PhysicsWorld, first: &[RigidBodyHandle]) {
         if r <= 0.0 {
             continue;
         }
-        let moving = |h: Option<RigidBodyHandle>| {
-            h.and_then(|h| ph.bodies.get(h))
-                .filter(|b| b.is_dynamic() && !b.is_sleeping())
-                .map(|_| h.expect("checked"))
-        };
-        let (b1, b2) = (moving(c1.parent()), moving(c2.parent()));
+        let (b1, b2) = (
+            awake_dynamic(ph, c1.parent()),
+            awake_dynamic(ph, c2.parent()),
+        );
         if b1.is_none() && b2.is_none() {
             continue;
         }
@@ -567,8 +568,7 @@ impl SimWorld {
     /// One physics step, then rolling friction (see [`Material::rolling_friction`]).
     pub fn step(&mut self) {
         self.physics.step();
-        let objects: Vec<RigidBodyHandle> = self.objects.iter().map(|o| o.body).collect();
-        apply_rolling_friction(&mut self.physics, &objects);
+        apply_rolling_friction(&mut self.physics, &self.objects);
         self.steps += 1;
     }
 

@@ -167,6 +167,13 @@ fn scenes(setup: &BenchSetup, n: usize) -> Result<Vec<(SimScene, TrialWorld)>, B
     Ok(made.into_iter().take(n).collect())
 }
 
+/// Every (scene, trial) pair: `trials_per_scene` trials on each of `scenes` scenes.
+fn trial_list(scenes: usize, trials_per_scene: u32) -> Vec<(usize, u32)> {
+    (0..scenes)
+        .flat_map(|s| (0..trials_per_scene).map(move |t| (s, t)))
+        .collect()
+}
+
 /// One random trial on a prepared scene: (success, protocol steps, simulated steps).
 fn one(scene: &SimScene, tw: &TrialWorld, t: u32, protocol: &Protocol) -> (bool, u32, u32) {
     let sampling = Sampling::default();
@@ -204,9 +211,7 @@ pub fn bench_trials_with(
     protocol: &Protocol,
 ) -> Result<TrialsBench, BenchError> {
     let prepared = scenes(setup, scenes_n.max(1))?;
-    let work: Vec<(usize, u32)> = (0..prepared.len())
-        .flat_map(|s| (0..trials_per_scene).map(move |t| (s, t)))
-        .collect();
+    let work = trial_list(prepared.len(), trials_per_scene);
     // Warm-up: one trial per thread.
     (0..rayon::current_num_threads())
         .into_par_iter()
@@ -265,6 +270,13 @@ pub struct Agreement {
     pub simulated_steps_per_trial: f64,
 }
 
+impl Agreement {
+    /// Trials that agree with the exact protocol, percent.
+    pub fn agree_percent(&self) -> f64 {
+        100.0 * self.agree as f64 / self.trials.max(1) as f64
+    }
+}
+
 /// Runs the same random trials (`trials_per_scene` on each of `scenes_n` scenes of `setup`)
 /// with the exact protocol (every step simulated) and with each decided-outcome shortcut of
 /// `base` on its own and all together, and counts how often each agrees with the exact
@@ -279,9 +291,7 @@ pub fn bench_shortcuts(
     base: &Protocol,
 ) -> Result<Vec<Agreement>, BenchError> {
     let prepared = scenes(setup, scenes_n.max(1))?;
-    let work: Vec<(usize, u32)> = (0..prepared.len())
-        .flat_map(|s| (0..trials_per_scene).map(move |t| (s, t)))
-        .collect();
+    let work = trial_list(prepared.len(), trials_per_scene);
     let exact = base.exact();
     let variants: [(&'static str, Protocol); 8] = [
         ("exact", exact),

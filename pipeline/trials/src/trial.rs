@@ -115,10 +115,11 @@ pub struct Protocol {
     /// settle left them, as Bullet deactivates a body that has been still, until the gripper
     /// (or anything moving) touches them. The settle stops once an object is calm (under 5
     /// mm/s and 0.1 rad/s), not still, so without this it creeps on a slope during the
-    /// approach, and the free-air fast-forward, which keeps the world as the snapshot left
-    /// it, no longer matches every step simulated (measured on the realistic scenes: 19 of
-    /// 2,048 outcomes differed with the objects awake; see `grasp bench shortcuts`). Not a
-    /// shortcut: [`Protocol::exact`] keeps it, since it defines the trial's starting state.
+    /// approach, while the free-air fast-forward keeps the world as the snapshot left it.
+    /// Starting awake instead changes about 1 % of outcomes on the realistic scenes, and the
+    /// fast-forward's agreement with every step simulated is about the same either way
+    /// (`grasp bench shortcuts`). Not a shortcut: [`Protocol::exact`] keeps it, since it
+    /// defines the trial's starting state.
     #[serde(default = "d_true")]
     pub settled_objects_asleep: bool,
 }

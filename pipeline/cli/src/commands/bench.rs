@@ -337,7 +337,7 @@ pub fn bench(args: &BenchArgs) -> Result<()> {
                     "{:<22} {:>7} {:>9.2} {:>10} {:>11} {:>11} {:>9.1} {:>10.1}",
                     r.protocol,
                     r.trials,
-                    100.0 * r.agree as f64 / r.trials.max(1) as f64,
+                    r.agree_percent(),
                     r.successes,
                     r.to_success,
                     r.to_failure,
@@ -349,7 +349,7 @@ pub fn bench(args: &BenchArgs) -> Result<()> {
             writeln!(
                 out,
                 "shortcuts: {:.2} percent agreement",
-                100.0 * all.agree as f64 / all.trials.max(1) as f64
+                all.agree_percent()
             )?;
         }
         BenchWhat::Train {
