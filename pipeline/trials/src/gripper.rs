@@ -15,15 +15,20 @@
 //! `anchors/gripper.urdf`) is read directly.
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use rapier3d::prelude::{
     ActiveCollisionTypes, CoefficientCombineRule, ColliderBuilder, ColliderHandle,
     GenericJointBuilder, Group, ImpulseJointHandle, InteractionGroups, InteractionTestMode,
-    JointAxesMask, JointAxis, MotorModel, PhysicsWorld, RigidBodyBuilder, RigidBodyHandle,
+    JointAxesMask, JointAxis, MassProperties, MotorModel, PhysicsWorld, RigidBodyBuilder,
+    RigidBodyHandle,
 };
+use rapier3d::math::Pose;
 use serde::{Deserialize, Serialize};
 
 use grasp_sim::math::{Quat, Vec3};
+
+use crate::linkage::{JointKind, JointRole, Linkage, Tf};
 
 /// Why a gripper description could not be read.
 #[derive(Debug, thiserror::Error)]
@@ -38,6 +43,8 @@ pub enum GripperError {
     },
     #[error("the URDF {path} is not a parallel-jaw gripper this crate can map: {message}")]
     Unsupported { path: PathBuf, message: String },
+    #[error("gripper_model: articulated needs the gripper as a URDF (`gripper: {{urdf: …}}`)")]
+    NeedsUrdf,
 }
 
 /// The two-pad model's dimensions, metres. Frame: the palm's centre, fingers hanging along
@@ -175,30 +182,6 @@ fn two_pad_from_urdf(
         tip_offset_m: -(origin[2] - size[2] / 2.0),
         finger_mass_kg: if mass > 0.0 { mass } else { 0.02 },
     })
-}
-
-/// A rigid transform as (rotation, translation) in f64.
-#[derive(Debug, Clone, Copy)]
-struct Tf {
-    r: grasp_sim::math::DMat3,
-    t: grasp_sim::math::DVec3,
-}
-
-impl Tf {
-    fn from_pose(p: &urdf_rs::Pose) -> Tf {
-        use grasp_sim::math::{DMat3, DVec3};
-        let (r, pch, y) = (p.rpy[0], p.rpy[1], p.rpy[2]);
-        Tf {
-            r: DMat3::from_rotation_z(y) * DMat3::from_rotation_y(pch) * DMat3::from_rotation_x(r),
-            t: DVec3::new(p.xyz[0], p.xyz[1], p.xyz[2]),
-        }
-    }
-    fn then(self, o: Tf) -> Tf {
-        Tf {
-            r: self.r * o.r,
-            t: self.r * o.t + self.t,
-        }
-    }
 }
 
 /// Forward kinematics of `link_name` from the root with every joint at its lower limit (the
@@ -425,17 +408,120 @@ impl Default for GripperDrive {
     }
 }
 
+/// Which physics model of the gripper a stage simulates.
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema,
+)]
+#[serde(rename_all = "snake_case")]
+pub enum GripperModel {
+    /// Two box pads on prismatic joints, with the URDF's dimensions mapped to them (see
+    /// [`GripperGeometry::from_urdf`]): the model every earlier table was labelled with.
+    #[default]
+    Pads,
+    /// The URDF's own links, joints and collision meshes (convex parts), the loops closed by
+    /// pins and the coupled sides by a gear (see [`crate::linkage`]). Needs
+    /// `gripper: {urdf: …}`.
+    Articulated,
+}
+
+impl GripperModel {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            GripperModel::Pads => "pads",
+            GripperModel::Articulated => "articulated",
+        }
+    }
+}
+
+/// A gripper ready to be built in worlds: its dimensions, and its linkage when the model is
+/// articulated.
+#[derive(Debug, Clone)]
+pub struct Gripper {
+    pub geometry: GripperGeometry,
+    pub linkage: Option<Arc<Linkage>>,
+}
+
+impl From<&Gripper> for Gripper {
+    fn from(g: &Gripper) -> Gripper {
+        g.clone()
+    }
+}
+
+impl From<GripperGeometry> for Gripper {
+    fn from(geometry: GripperGeometry) -> Gripper {
+        Gripper {
+            geometry,
+            linkage: None,
+        }
+    }
+}
+
+impl Gripper {
+    pub fn model(&self) -> GripperModel {
+        if self.linkage.is_some() {
+            GripperModel::Articulated
+        } else {
+            GripperModel::Pads
+        }
+    }
+}
+
+impl GripperSpec {
+    /// The gripper in `model`, reading the URDF when there is one (paths against
+    /// `base_dir`).
+    pub fn build(&self, base_dir: &Path, model: GripperModel) -> Result<Gripper, GripperError> {
+        let geometry = self.geometry(base_dir)?;
+        match model {
+            GripperModel::Pads => Ok(geometry.into()),
+            GripperModel::Articulated => {
+                let GripperSpec::Urdf(p) = self else {
+                    return Err(GripperError::NeedsUrdf);
+                };
+                let lk = Linkage::from_urdf(&base_dir.join(p))?;
+                // The trial's heights and openings come from the same description.
+                let (open, _) = lk.opening_range_m();
+                Ok(Gripper {
+                    geometry: GripperGeometry {
+                        max_opening_m: open,
+                        ..geometry
+                    },
+                    linkage: Some(Arc::new(lk)),
+                })
+            }
+        }
+    }
+}
+
+/// How the fingers are driven.
+#[derive(Debug, Clone)]
+enum Drive {
+    /// The two-pad model: one prismatic joint per pad.
+    Pads { joints: [ImpulseJointHandle; 2] },
+    /// The articulated model: a joint per linkage joint (same order), the linkage's bodies.
+    Linkage {
+        linkage: Arc<Linkage>,
+        bodies: Vec<RigidBodyHandle>,
+        joints: Vec<ImpulseJointHandle>,
+        /// Joint frames in the parent and the child body (x along the joint axis).
+        frames: Vec<(Pose, Pose)>,
+    },
+}
+
 /// The gripper's handles in a world.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 pub struct GripperBodies {
     pub palm: RigidBodyHandle,
-    /// Left (+x) and right (−x) fingers.
+    /// The bodies holding the left (+x) and right (−x) pads.
     pub fingers: [RigidBodyHandle; 2],
-    pub joints: [ImpulseJointHandle; 2],
-    pub palm_collider: ColliderHandle,
-    pub finger_colliders: [ColliderHandle; 2],
+    /// Every dynamic body of the gripper (the fingers included).
+    pub moving: Vec<RigidBodyHandle>,
+    /// The colliders of each pad's body.
+    pub finger_colliders: [Vec<ColliderHandle>; 2],
+    /// Every collider of the gripper (palm, links, pads).
+    pub colliders: Vec<ColliderHandle>,
     pub geometry: GripperGeometry,
     pub drive: GripperDrive,
+    model: Drive,
 }
 
 /// The gripper's collision group: it does not collide with itself.
@@ -452,10 +538,54 @@ fn material(b: ColliderBuilder, friction: f64) -> ColliderBuilder {
         .active_collision_types(ActiveCollisionTypes::all())
 }
 
+/// A convex part as a collider (its hull), massless: the body's mass comes from the URDF.
+fn hull_collider(points: &[grasp_sim::math::DVec3], friction: f64) -> Option<ColliderBuilder> {
+    let pts: Vec<Vec3> = points.iter().map(|p| p.as_vec3()).collect();
+    ColliderBuilder::convex_hull(&pts).map(|b| material(b.density(0.0), friction))
+}
+
+/// Joint coordinate from the two bodies' poses and the joint's frames in them: the angle
+/// about (revolute) or the offset along (prismatic) the frames' shared x axis.
+fn joint_coordinate(parent: &Pose, child: &Pose, frames: &(Pose, Pose), kind: JointKind) -> f32 {
+    let rel = (*parent * frames.0).inverse() * (*child * frames.1);
+    match kind {
+        JointKind::Revolute => {
+            let mut q = rel.rotation;
+            if q.w < 0.0 {
+                q = -q;
+            }
+            2.0 * q.x.atan2(q.w)
+        }
+        JointKind::Prismatic => rel.translation.x,
+    }
+}
+
 impl GripperBodies {
     /// Adds the gripper to `world` at `position_m` with yaw `yaw_rad`, fingers at
     /// `opening_m`.
     pub fn add(
+        world: &mut PhysicsWorld,
+        gripper: &Gripper,
+        drive: GripperDrive,
+        position_m: Vec3,
+        yaw_rad: f32,
+        opening_m: f32,
+    ) -> GripperBodies {
+        match &gripper.linkage {
+            None => Self::add_pads(world, gripper.geometry, drive, position_m, yaw_rad, opening_m),
+            Some(lk) => Self::add_linkage(
+                world,
+                gripper.geometry,
+                lk,
+                drive,
+                position_m,
+                yaw_rad,
+                opening_m,
+            ),
+        }
+    }
+
+    fn add_pads(
         world: &mut PhysicsWorld,
         geometry: GripperGeometry,
         drive: GripperDrive,
@@ -466,8 +596,7 @@ impl GripperBodies {
         let g = geometry;
         let rot = Quat::from_rotation_z(yaw_rad);
         let palm = world.insert_body(
-            RigidBodyBuilder::kinematic_position_based()
-                .pose(rapier3d::math::Pose::from_parts(position_m, rot)),
+            RigidBodyBuilder::kinematic_position_based().pose(Pose::from_parts(position_m, rot)),
         );
         let ph = g.palm_half_m.map(|v| v as f32);
         let palm_collider = world.insert_collider(
@@ -490,10 +619,7 @@ impl GripperBodies {
             let local = Vec3::new(sign * q, 0.0, zc);
             let body = world.insert_body(
                 RigidBodyBuilder::dynamic()
-                    .pose(rapier3d::math::Pose::from_parts(
-                        position_m + rot * local,
-                        rot,
-                    ))
+                    .pose(Pose::from_parts(position_m + rot * local, rot))
                     .can_sleep(false)
                     // The palm never turns during a trial (its yaw is set once, at the
                     // teleport), so a finger rigidly guided by it keeps its orientation: locking
@@ -540,20 +666,147 @@ impl GripperBodies {
         GripperBodies {
             palm,
             fingers,
-            joints,
-            palm_collider,
-            finger_colliders,
+            moving: fingers.to_vec(),
+            finger_colliders: finger_colliders.map(|c| vec![c]),
+            colliders: vec![palm_collider, finger_colliders[0], finger_colliders[1]],
             geometry,
             drive,
+            model: Drive::Pads { joints },
+        }
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn add_linkage(
+        world: &mut PhysicsWorld,
+        geometry: GripperGeometry,
+        lk: &Arc<Linkage>,
+        drive: GripperDrive,
+        position_m: Vec3,
+        yaw_rad: f32,
+        opening_m: f32,
+    ) -> GripperBodies {
+        let palm_pose = Pose::from_parts(position_m, Quat::from_rotation_z(yaw_rad));
+        let palm = world.insert_body(RigidBodyBuilder::kinematic_position_based().pose(palm_pose));
+        let mut colliders = Vec::new();
+        for part in &lk.palm_parts {
+            if let Some(b) = hull_collider(part, drive.friction) {
+                colliders.push(world.insert_collider(b, Some(palm)));
+            }
+        }
+        let s = lk.s_for_opening(f64::from(opening_m));
+        let poses = lk.body_poses(s);
+        let mut bodies = Vec::new();
+        let mut body_colliders = Vec::new();
+        for (b, pose) in lk.bodies.iter().zip(&poses) {
+            let mp = MassProperties::with_inertia_matrix(
+                b.com_m.as_vec3(),
+                b.mass_kg as f32,
+                b.inertia_kgm2.as_mat3(),
+            );
+            let h = world.insert_body(
+                RigidBodyBuilder::dynamic()
+                    .pose(palm_pose * pose.to_pose())
+                    .can_sleep(false)
+                    .additional_mass_properties(mp),
+            );
+            let mut cs = Vec::new();
+            for part in &b.parts {
+                if let Some(c) = hull_collider(part, drive.friction) {
+                    cs.push(world.insert_collider(c, Some(h)));
+                }
+            }
+            colliders.extend(&cs);
+            body_colliders.push(cs);
+            bodies.push(h);
+        }
+        let mut joints = Vec::new();
+        let mut frames = Vec::new();
+        for j in &lk.joints {
+            let f1 = j.parent_from_joint.then(j.align()).to_pose();
+            let f2 = j.align().to_pose();
+            let (axis, locked) = match j.kind {
+                JointKind::Revolute => (JointAxis::AngX, JointAxesMask::LOCKED_REVOLUTE_AXES),
+                JointKind::Prismatic => (JointAxis::LinX, JointAxesMask::LOCKED_PRISMATIC_AXES),
+            };
+            let mut jb = GenericJointBuilder::new(locked)
+                .local_frame1(f1)
+                .local_frame2(f2)
+                .contacts_enabled(false);
+            if j.role != JointRole::Loop {
+                jb = jb
+                    .motor_model(axis, MotorModel::ForceBased)
+                    .motor_velocity(axis, 0.0, 1.0e3)
+                    .motor_max_force(axis, drive.finger_force_n as f32);
+            }
+            if j.role == JointRole::Actuated {
+                jb = jb.limits(axis, [j.limits[0] as f32, j.limits[1] as f32]);
+            }
+            let parent = j.parent.map_or(palm, |p| bodies[p]);
+            joints.push(world.insert_impulse_joint(parent, bodies[j.child], jb));
+            frames.push((f1, f2));
+        }
+        for c in &lk.closures {
+            // A pin: the anchors coincide across the axis; along it the tree's joints hold.
+            let align = |axis: grasp_sim::math::DVec3, at: grasp_sim::math::DVec3| {
+                Tf {
+                    r: grasp_sim::math::DMat3::from_quat(grasp_sim::math::DQuat::from_rotation_arc(
+                        grasp_sim::math::DVec3::X,
+                        axis.normalize(),
+                    )),
+                    t: at,
+                }
+                .to_pose()
+            };
+            let jb = GenericJointBuilder::new(JointAxesMask::LIN_Y | JointAxesMask::LIN_Z)
+                .local_frame1(align(c.axis_a, c.anchor_a))
+                .local_frame2(align(c.axis_b, c.anchor_b))
+                .contacts_enabled(false);
+            world.insert_impulse_joint(bodies[c.a], bodies[c.b], jb);
+        }
+        let fingers = lk.pads.map(|(b, _)| bodies[b]);
+        let finger_colliders = lk.pads.map(|(b, _)| body_colliders[b].clone());
+        GripperBodies {
+            palm,
+            fingers,
+            moving: bodies.clone(),
+            finger_colliders,
+            colliders,
+            geometry,
+            drive,
+            model: Drive::Linkage {
+                linkage: lk.clone(),
+                bodies,
+                joints,
+                frames,
+            },
+        }
+    }
+
+    /// The physics model.
+    pub fn model(&self) -> GripperModel {
+        match self.model {
+            Drive::Pads { .. } => GripperModel::Pads,
+            Drive::Linkage { .. } => GripperModel::Articulated,
         }
     }
 
     /// Joint coordinate of finger `k` (its pad's inner face from the centre line), metres.
     pub fn finger_q(&self, world: &PhysicsWorld, k: usize) -> f32 {
         let palm = &world.bodies[self.palm];
-        let f = &world.bodies[self.fingers[k]];
-        let axis = *palm.rotation() * Vec3::X * if k == 0 { 1.0 } else { -1.0 };
-        (f.translation() - palm.translation()).dot(axis)
+        let sign = if k == 0 { 1.0 } else { -1.0 };
+        match &self.model {
+            Drive::Pads { .. } => {
+                let f = &world.bodies[self.fingers[k]];
+                let axis = *palm.rotation() * Vec3::X * sign;
+                (f.translation() - palm.translation()).dot(axis)
+            }
+            Drive::Linkage { linkage, .. } => {
+                let (_, p) = linkage.pads[k];
+                let f = &world.bodies[self.fingers[k]];
+                let world_p = *f.position() * p.as_vec3();
+                (palm.position().inverse() * world_p).x * sign
+            }
+        }
     }
 
     /// The opening between the pads, metres.
@@ -561,19 +814,119 @@ impl GripperBodies {
         self.finger_q(world, 0) + self.finger_q(world, 1)
     }
 
-    /// Sets both fingers' motors towards `target_q` (each pad's distance from the centre
+    /// The opening of the fingers shut on nothing, metres (0 for the pads; the linkage's
+    /// smallest).
+    pub fn shut_opening_m(&self) -> f32 {
+        match &self.model {
+            Drive::Pads { .. } => 0.0,
+            Drive::Linkage { linkage, .. } => linkage.opening_range_m().1.max(0.0) as f32,
+        }
+    }
+
+    /// Sets the fingers' motors towards `target_q` (each pad's distance from the centre
     /// line), with the speed and force limits. Call once per step.
+    ///
+    /// The articulated model drives its actuated joint at the angular speed and torque that
+    /// give the pads the drive's speed and force limits through the linkage at its current
+    /// angle (so both models close with the same pad force), and couples each geared joint
+    /// to it both ways: the follower's speed is the actuator's times the mimic multiplier
+    /// plus a correction of the mismatch, and the actuator slows by the same mismatch, so a
+    /// blocked side holds the other back as a gear does (rapier has no joint-to-joint
+    /// constraint; the coupling acts through the two motors, a step behind).
     pub fn drive_fingers(&self, world: &mut PhysicsWorld, target_q: f32) {
         let dt = world.integration_parameters.dt;
         let d = self.drive;
-        for k in 0..2 {
-            let q = self.finger_q(world, k);
-            let v = (d.position_gain as f32 * (target_q - q) / dt).clamp(
-                -d.finger_max_speed_mps as f32,
-                d.finger_max_speed_mps as f32,
-            );
-            if let Some(j) = world.impulse_joints.get_mut(self.joints[k], false) {
-                j.data.set_motor_velocity(JointAxis::LinX, v, 1.0e3);
+        match &self.model {
+            Drive::Pads { joints } => {
+                for (k, joint) in joints.iter().enumerate() {
+                    let q = self.finger_q(world, k);
+                    let v = (d.position_gain as f32 * (target_q - q) / dt).clamp(
+                        -d.finger_max_speed_mps as f32,
+                        d.finger_max_speed_mps as f32,
+                    );
+                    if let Some(j) = world.impulse_joints.get_mut(*joint, false) {
+                        j.data.set_motor_velocity(JointAxis::LinX, v, 1.0e3);
+                    }
+                }
+            }
+            Drive::Linkage {
+                linkage,
+                bodies,
+                joints,
+                frames,
+            } => {
+                let palm = *world.bodies[self.palm].position();
+                let pose = |b: Option<usize>| b.map_or(palm, |b| *world.bodies[bodies[b]].position());
+                let q: Vec<f32> = linkage
+                    .joints
+                    .iter()
+                    .zip(frames)
+                    .map(|(j, f)| joint_coordinate(&pose(j.parent), &pose(Some(j.child)), f, j.kind))
+                    .collect();
+                // Actuation now and its target.
+                let s_of = |k: usize| {
+                    let l = linkage.joints[k].limits;
+                    (f64::from(q[k]) - l[0]) / (l[1] - l[0])
+                };
+                let act: Vec<usize> = (0..q.len())
+                    .filter(|k| linkage.joints[*k].role == JointRole::Actuated)
+                    .collect();
+                let s_now = act.iter().map(|k| s_of(*k)).sum::<f64>() / act.len().max(1) as f64;
+                let s_target = linkage.s_for_opening(2.0 * f64::from(target_q));
+                let rate = linkage.opening_rate(s_now.clamp(0.0, 1.0)).max(1e-4);
+                // Mismatch of each geared joint, in its actuator's units.
+                let mut slow = vec![0.0f32; q.len()];
+                let mut speed = vec![0.0f32; q.len()];
+                let mut torque = vec![0.0f32; q.len()];
+                const COUPLING: f32 = 0.25;
+                for &k in &act {
+                    let j = &linkage.joints[k];
+                    let range = j.limits[1] - j.limits[0];
+                    // Pad travel per unit of this joint.
+                    let jac = (rate / (2.0 * range)) as f32;
+                    let v_max = d.finger_max_speed_mps as f32 / jac;
+                    let target = (j.limits[0] + s_target * range) as f32;
+                    speed[k] = (d.position_gain as f32 * (target - q[k]) / dt).clamp(-v_max, v_max);
+                    torque[k] = d.finger_force_n as f32 * jac;
+                }
+                for (k, j) in linkage.joints.iter().enumerate() {
+                    if j.role != JointRole::Servo {
+                        continue;
+                    }
+                    let src = j.source;
+                    let m = j.multiplier as f32;
+                    let want = m * q[src] + j.offset as f32;
+                    let err = q[k] - want;
+                    speed[k] = m * speed[src] - COUPLING * err / dt;
+                    torque[k] = torque[src] * m.abs();
+                    if m.abs() > 1e-6 {
+                        slow[src] += COUPLING * err / m / dt;
+                    }
+                }
+                for (k, j) in linkage.joints.iter().enumerate() {
+                    if j.role == JointRole::Loop {
+                        continue;
+                    }
+                    let axis = match j.kind {
+                        JointKind::Revolute => JointAxis::AngX,
+                        JointKind::Prismatic => JointAxis::LinX,
+                    };
+                    let v = speed[k] + if j.role == JointRole::Actuated { slow[k] } else { 0.0 };
+                    if let Some(h) = world.impulse_joints.get_mut(joints[k], false) {
+                        h.data.set_motor_velocity(axis, v, 1.0e3);
+                        h.data.set_motor_max_force(axis, torque[k]);
+                    }
+                }
+            }
+        }
+    }
+
+    /// Sets every moving body's velocity (the fingers moving with the palm).
+    pub fn set_moving_velocity(&self, world: &mut PhysicsWorld, v: Vec3) {
+        for b in &self.moving {
+            if let Some(b) = world.bodies.get_mut(*b) {
+                b.set_linvel(v, true);
+                b.set_angvel(Vec3::ZERO, true);
             }
         }
     }
@@ -587,24 +940,36 @@ impl GripperBodies {
         opening_m: f32,
     ) {
         let rot = Quat::from_rotation_z(yaw_rad);
-        let pose = rapier3d::math::Pose::from_parts(position_m, rot);
+        let pose = Pose::from_parts(position_m, rot);
         if let Some(p) = world.bodies.get_mut(self.palm) {
             p.set_position(pose, true);
             p.set_next_kinematic_position(pose);
         }
-        let q = (opening_m / 2.0).clamp(0.0, (self.geometry.max_opening_m / 2.0) as f32);
-        let zc = self.geometry.pad_centre_z_m() as f32;
-        for (k, sign) in [1.0f32, -1.0].into_iter().enumerate() {
-            if let Some(f) = world.bodies.get_mut(self.fingers[k]) {
-                f.set_position(
-                    rapier3d::math::Pose::from_parts(
-                        position_m + rot * Vec3::new(sign * q, 0.0, zc),
-                        rot,
-                    ),
-                    true,
-                );
+        let mut place = |h: RigidBodyHandle, p: Pose| {
+            if let Some(f) = world.bodies.get_mut(h) {
+                f.set_position(p, true);
                 f.set_linvel(Vec3::ZERO, true);
                 f.set_angvel(Vec3::ZERO, true);
+            }
+        };
+        match &self.model {
+            Drive::Pads { .. } => {
+                let q = (opening_m / 2.0).clamp(0.0, (self.geometry.max_opening_m / 2.0) as f32);
+                let zc = self.geometry.pad_centre_z_m() as f32;
+                for (k, sign) in [1.0f32, -1.0].into_iter().enumerate() {
+                    place(
+                        self.fingers[k],
+                        Pose::from_parts(position_m + rot * Vec3::new(sign * q, 0.0, zc), rot),
+                    );
+                }
+            }
+            Drive::Linkage {
+                linkage, bodies, ..
+            } => {
+                let s = linkage.s_for_opening(f64::from(opening_m));
+                for (h, p) in bodies.iter().zip(linkage.body_poses(s)) {
+                    place(*h, pose * p.to_pose());
+                }
             }
         }
     }
@@ -612,7 +977,7 @@ impl GripperBodies {
     /// Moves the palm to `position_m` (yaw `yaw_rad`) over the next step.
     pub fn move_palm(&self, world: &mut PhysicsWorld, position_m: Vec3, yaw_rad: f32) {
         if let Some(p) = world.bodies.get_mut(self.palm) {
-            p.set_next_kinematic_position(rapier3d::math::Pose::from_parts(
+            p.set_next_kinematic_position(Pose::from_parts(
                 position_m,
                 Quat::from_rotation_z(yaw_rad),
             ));
@@ -651,10 +1016,23 @@ impl GripperBodies {
         })
     }
 
+    /// Whether pad `k`'s body touches `body`.
+    pub fn pad_touches(
+        &self,
+        world: &PhysicsWorld,
+        k: usize,
+        body: RigidBodyHandle,
+        tolerance_m: f32,
+    ) -> bool {
+        self.finger_colliders[k]
+            .iter()
+            .any(|c| Self::touches(world, *c, Some(body), tolerance_m))
+    }
+
     /// How far the gripper, at its current pose, can move straight down (world −z) before any
     /// of its colliders comes within `margin_m` of a collider outside the gripper: a shape
-    /// cast of the palm and both pads through the world's broad phase. `max_m` when nothing
-    /// is in reach, 0 when something already is within the margin. Read after
+    /// cast of every collider of the gripper through the world's broad phase. `max_m` when
+    /// nothing is in reach, 0 when something already is within the margin. Read after
     /// [`GripperBodies::teleport`] (it reads the bodies' poses, not the colliders', which
     /// the next step updates).
     pub fn free_travel_down_m(&self, world: &PhysicsWorld, max_m: f32, margin_m: f32) -> f32 {
@@ -672,18 +1050,14 @@ impl GripperBodies {
         };
         let qp = world.query_pipeline_with_filter(filter);
         let mut travel = max_m;
-        for (c, b) in [
-            (self.palm_collider, self.palm),
-            (self.finger_colliders[0], self.fingers[0]),
-            (self.finger_colliders[1], self.fingers[1]),
-        ] {
-            let (Some(col), Some(body)) = (world.colliders.get(c), world.bodies.get(b)) else {
+        for c in &self.colliders {
+            let Some(col) = world.colliders.get(*c) else {
                 return 0.0;
             };
-            let local = col
-                .position_wrt_parent()
-                .copied()
-                .unwrap_or(rapier3d::math::Pose::IDENTITY);
+            let Some(body) = col.parent().and_then(|b| world.bodies.get(b)) else {
+                return 0.0;
+            };
+            let local = col.position_wrt_parent().copied().unwrap_or(Pose::IDENTITY);
             let pose = *body.position() * local;
             if let Some((_, hit)) = qp.cast_shape(&pose, -Vec3::Z, col.shape(), options) {
                 travel = travel.min(hit.time_of_impact);
@@ -699,34 +1073,49 @@ impl GripperBodies {
         body: RigidBodyHandle,
         tolerance_m: f32,
     ) -> bool {
-        [
-            self.palm_collider,
-            self.finger_colliders[0],
-            self.finger_colliders[1],
-        ]
-        .into_iter()
-        .any(|c| Self::touches(world, c, Some(body), tolerance_m))
+        self.colliders
+            .iter()
+            .any(|c| Self::touches(world, *c, Some(body), tolerance_m))
     }
 
     /// Whether any part of the gripper touches anything.
     pub fn any_contact(&self, world: &PhysicsWorld, tolerance_m: f32) -> bool {
-        [
-            self.palm_collider,
-            self.finger_colliders[0],
-            self.finger_colliders[1],
-        ]
-        .into_iter()
-        .any(|c| Self::touches(world, c, None, tolerance_m))
+        self.colliders
+            .iter()
+            .any(|c| Self::touches(world, *c, None, tolerance_m))
     }
 
-    /// World poses of the palm and the two fingers' frames (each on its pad's inner face at
-    /// the pad's mid-height), for rendering.
-    pub fn poses(&self, world: &PhysicsWorld) -> [(Vec3, Quat); 3] {
-        let p = |h: RigidBodyHandle| {
-            let b = &world.bodies[h];
-            (b.translation(), *b.rotation())
-        };
-        [p(self.palm), p(self.fingers[0]), p(self.fingers[1])]
+    /// Lowest point of the gripper's colliders, m.
+    pub fn bottom_z_m(&self, world: &PhysicsWorld) -> f64 {
+        self.colliders
+            .iter()
+            .filter_map(|c| world.colliders.get(*c))
+            .map(|c| f64::from(c.compute_aabb().mins.z))
+            .fold(f64::INFINITY, f64::min)
+    }
+
+    /// Every collider's world pose and part of the gripper (0 palm, 1 left pad's body, 2
+    /// right pad's body, 3 another link), for rendering.
+    pub fn parts(&self, world: &PhysicsWorld) -> Vec<(ColliderHandle, Pose, u8)> {
+        self.colliders
+            .iter()
+            .filter_map(|c| {
+                let col = world.colliders.get(*c)?;
+                let b = col.parent()?;
+                let pose = *world.bodies.get(b)?.position()
+                    * col.position_wrt_parent().copied().unwrap_or(Pose::IDENTITY);
+                let part = if b == self.palm {
+                    0
+                } else if b == self.fingers[0] {
+                    1
+                } else if b == self.fingers[1] {
+                    2
+                } else {
+                    3
+                };
+                Some((*c, pose, part))
+            })
+            .collect()
     }
 }
 

@@ -70,6 +70,7 @@ pub mod catalog;
 pub mod execute;
 pub mod gripper;
 pub mod label;
+pub mod linkage;
 pub mod record;
 pub mod stage;
 pub mod trial;

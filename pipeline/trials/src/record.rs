@@ -7,7 +7,6 @@ use std::sync::Arc;
 use serde::{Deserialize, Serialize};
 
 use grasp_sim::math::{DVec3, Pose32, Vec3};
-use grasp_sim::raster::cuboid;
 use grasp_sim::scene::SimScene;
 use grasp_sim::{Albedo, Camera, Frame, Instance, Intrinsics, Lighting, Mesh, Renderer, SimWorld};
 
@@ -68,42 +67,34 @@ pub enum RecordError {
 }
 
 fn gripper_instances(world: &SimWorld, g: &GripperBodies) -> Vec<Instance> {
-    let geo = g.geometry;
-    let palm = Arc::new(cuboid(Vec3::new(
-        geo.palm_half_m[0] as f32,
-        geo.palm_half_m[1] as f32,
-        geo.palm_half_m[2] as f32,
-    )));
-    let half = Vec3::new(
-        geo.pad_thickness_m as f32 / 2.0,
-        geo.pad_depth_m as f32 / 2.0,
-        geo.pad_length_m as f32 / 2.0,
-    );
-    // A finger's frame is on its pad's inner face at the pad's mid-height.
-    let pad = |sign: f32| {
-        let mut m: Mesh = cuboid(half);
-        for p in &mut m.positions {
-            *p += Vec3::new(sign * half.x, 0.0, 0.0);
-        }
-        Arc::new(m)
-    };
-    let poses = g.poses(&world.physics);
-    let meshes = [palm, pad(1.0), pad(-1.0)];
     let colours = [
         Vec3::new(0.25, 0.25, 0.28),
         Vec3::new(0.05, 0.3, 0.8),
         Vec3::new(0.8, 0.2, 0.05),
+        Vec3::new(0.12, 0.12, 0.14),
     ];
-    meshes
+    g.parts(&world.physics)
         .into_iter()
-        .zip(poses)
-        .zip(colours)
-        .map(|((mesh, (t, q)), c)| Instance {
-            mesh,
-            world_from_local: Pose32::new(q, t),
-            albedo: Albedo::Constant(c),
-            mask_id: 0,
-            casts_shadow: true,
+        .filter_map(|(c, pose, part)| {
+            let shape = world.physics.colliders.get(c)?.shape();
+            let (positions, triangles) = if let Some(b) = shape.as_cuboid() {
+                b.to_trimesh()
+            } else {
+                shape.as_convex_polyhedron()?.to_trimesh()
+            };
+            // No normals: flat shading, one face per hull facet.
+            let mesh = Mesh {
+                positions,
+                triangles,
+                ..Mesh::default()
+            };
+            Some(Instance {
+                mesh: Arc::new(mesh),
+                world_from_local: Pose32::new(pose.rotation, pose.translation),
+                albedo: Albedo::Constant(colours[usize::from(part)]),
+                mask_id: 0,
+                casts_shadow: true,
+            })
         })
         .collect()
 }

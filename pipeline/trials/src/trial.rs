@@ -17,7 +17,7 @@ use serde::{Deserialize, Serialize};
 use grasp_sim::SimWorld;
 use grasp_sim::math::Vec3;
 
-use crate::gripper::{GripperBodies, GripperDrive, GripperGeometry};
+use crate::gripper::{Gripper, GripperBodies, GripperDrive};
 
 /// The attempt protocol. Defaults are the reference's constants.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
@@ -321,13 +321,15 @@ impl TrialWorld {
     /// target.
     pub fn new(
         scene_snapshot: &grasp_sim::Snapshot,
-        geometry: GripperGeometry,
+        gripper: impl Into<Gripper>,
         drive: GripperDrive,
     ) -> TrialWorld {
+        let gripper: Gripper = gripper.into();
+        let geometry = gripper.geometry;
         let mut w = scene_snapshot.restore();
         let gripper = GripperBodies::add(
             &mut w.physics,
-            geometry,
+            &gripper,
             drive,
             Vec3::new(0.0, 0.0, PARK_HEIGHT_M),
             0.0,
@@ -365,7 +367,7 @@ impl TrialWorld {
                 }
             }
         }
-        let g = self.gripper;
+        let g = &self.gripper;
         let full = protocol.exact();
         let pr = if hook.is_some() { &full } else { protocol };
         let n = world.spec.solver_iterations as usize;
@@ -401,7 +403,7 @@ impl TrialWorld {
             *steps += 1;
             *simulated += 1;
             if let Some(h) = hook.as_mut() {
-                h(world, &g, *steps);
+                h(world, g, *steps);
             }
         };
         let dz = pr.descend_speed_mps * f64::from(dt);
@@ -409,7 +411,7 @@ impl TrialWorld {
         let mut descend_steps = 0;
         let mut pre_left = pr.pre_steps;
         if let Some(margin) = pr.free_air_margin_m {
-            let skip = free_air_steps(&world, &g, pr, dz, max_desc, margin, f64::from(dt));
+            let skip = free_air_steps(&world, g, pr, dz, max_desc, margin, f64::from(dt));
             if let Some(n) = skip {
                 // The state the reference's motion reaches after the pre-steps and `n`
                 // descent steps: the palm `n·dz` lower, the fingers at the opening moving
@@ -417,16 +419,12 @@ impl TrialWorld {
                 zb -= f64::from(n) * dz;
                 g.teleport(&mut world.physics, at(zb), yaw, w);
                 let v = Vec3::new(0.0, 0.0, -(pr.descend_speed_mps as f32));
-                for f in g.fingers {
-                    if let Some(b) = world.physics.bodies.get_mut(f) {
-                        b.set_linvel(v, true);
-                    }
-                }
+                g.set_moving_velocity(&mut world.physics, v);
                 steps += pr.pre_steps + n;
                 descend_steps += n;
                 pre_left = 0;
                 if let Some(h) = hook.as_mut() {
-                    h(&world, &g, steps);
+                    h(&world, g, steps);
                 }
             }
         }
@@ -454,8 +452,9 @@ impl TrialWorld {
         let gravity = f64::from(world.physics.gravity.z.abs());
         // Shut on nothing, and the object either untouched or wholly below the fingertips
         // (the pads came down on top of it): rising closed pads cannot carry it.
+        let shut = g.shut_opening_m() + EMPTY_OPENING_M;
         let shut_empty = |world: &SimWorld| {
-            g.opening_m(&world.physics) < EMPTY_OPENING_M
+            g.opening_m(&world.physics) < shut
                 && (!g.touches_body(&world.physics, self.object, tol)
                     || body_top_z(world, self.object) <= (zb - tip) as f32 + EMPTY_OPENING_M)
         };
@@ -478,7 +477,7 @@ impl TrialWorld {
             // Shut on nothing with the object at rest (two steps running): the palm holds
             // still and the shut pads stay shut, so the rest of the close changes nothing.
             if pr.skip_lift_when_empty && k + 1 < pr.close_steps {
-                let resting = g.opening_m(&world.physics) < EMPTY_OPENING_M
+                let resting = g.opening_m(&world.physics) < shut
                     && reach_of(&world, self.object, gravity).1;
                 let settled = resting && rested;
                 rested = resting;
@@ -523,7 +522,7 @@ impl TrialWorld {
                     let settled = resting && rested;
                     rested = resting;
                     if (settled || !resting)
-                        && reach_z + DROPPED_MARGIN_M < gripper_bottom_z(&world, &g)
+                        && reach_z + DROPPED_MARGIN_M < g.bottom_z_m(&world.physics)
                         && !g.touches_body(&world.physics, self.object, tol)
                     {
                         steps += total - (k + 1);
@@ -539,18 +538,8 @@ impl TrialWorld {
         }
         let z = f64::from(world.physics.bodies[self.object].center_of_mass().z);
         let lifted_height_m = z - self.object_z0_m;
-        let contact_left = GripperBodies::touches(
-            &world.physics,
-            g.finger_colliders[0],
-            Some(self.object),
-            tol,
-        );
-        let contact_right = GripperBodies::touches(
-            &world.physics,
-            g.finger_colliders[1],
-            Some(self.object),
-            tol,
-        );
+        let contact_left = g.pad_touches(&world.physics, 0, self.object, tol);
+        let contact_right = g.pad_touches(&world.physics, 1, self.object, tol);
         TrialOutcome {
             success: lifted_height_m >= pr.success_min_lift_m && contact_left && contact_right,
             lifted_height_m,
@@ -627,19 +616,6 @@ fn reach_of(world: &SimWorld, object: RigidBodyHandle, gravity_mps2: f64) -> (f6
         f64::from(com.z) + rise + radius
     };
     (bound, resting)
-}
-
-/// Lowest point of the gripper's colliders, m.
-fn gripper_bottom_z(world: &SimWorld, g: &GripperBodies) -> f64 {
-    [
-        g.palm_collider,
-        g.finger_colliders[0],
-        g.finger_colliders[1],
-    ]
-    .into_iter()
-    .filter_map(|c| world.physics.colliders.get(c))
-    .map(|c| f64::from(c.compute_aabb().mins.z))
-    .fold(f64::INFINITY, f64::min)
 }
 
 /// The most an object at rest may drift over the fast-forwarded time, m.
