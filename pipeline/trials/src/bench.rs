@@ -20,7 +20,7 @@ use grasp_sim::objects::{
 use grasp_sim::scene::{SceneSpec, SimScene, generate_scene};
 use grasp_sim::terrain::TerrainSource;
 
-use crate::gripper::{GripperDrive, GripperGeometry};
+use crate::gripper::{Gripper, GripperDrive, GripperGeometry, GripperModel, GripperSpec};
 use crate::label::{Sampling, image_to_world, mask_bbox, sample_grasp, trial_seed};
 use crate::trial::{Protocol, TrialWorld};
 
@@ -62,9 +62,20 @@ pub struct BenchSetup {
     /// Resolves the ground's relative paths.
     pub base_dir: PathBuf,
     pub objects: Vec<Arc<ObjectModel>>,
-    pub geometry: GripperGeometry,
+    pub gripper: Gripper,
     /// Name in the report line.
     pub name: &'static str,
+}
+
+/// The gripper of a realistic bench setup.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BenchGripper {
+    /// The reference's two-box gripper (the anchor's).
+    Box,
+    /// The Robotiq 2F-85 URDF mapped to two pads.
+    RobotiqPads,
+    /// The Robotiq 2F-85 URDF's own linkage.
+    RobotiqArticulated,
 }
 
 impl BenchSetup {
@@ -75,7 +86,7 @@ impl BenchSetup {
             spec: SceneSpec::reference(),
             base_dir: PathBuf::from("."),
             objects: vec![Arc::new(tube_model("tube_ref", &TubeDims::default()))],
-            geometry: GripperGeometry::reference(),
+            gripper: GripperGeometry::reference().into(),
             name: "reference",
         }
     }
@@ -83,8 +94,8 @@ impl BenchSetup {
     /// The scenes users label (the quickstart's `sim` stage): the `HiRISE` DTM crop of
     /// `data_dir` at the scale-model settings (cell 0.01 m, heights × 0.25), 6 rocks, a low
     /// sun; the reference tube and the YCB banana (V-HACD parts) in turn; the Robotiq 2F-85
-    /// (mapped to two pads) or the reference's box gripper.
-    pub fn realistic(data_dir: &Path, robotiq: bool) -> Result<BenchSetup, BenchError> {
+    /// (mapped to two pads, or articulated) or the reference's box gripper.
+    pub fn realistic(data_dir: &Path, gripper: BenchGripper) -> Result<BenchSetup, BenchError> {
         let err = |message: String| BenchError::Scene { index: 0, message };
         let spec: SceneSpec = serde_json::from_value(serde_json::json!({
             "ground": { "type": "dem", "path": "terrain/mars_hirise/examples/data/mars_dtm.npy",
@@ -111,13 +122,22 @@ impl BenchSetup {
             },
         )
         .map_err(|e| err(e.to_string()))?;
-        let geometry = if robotiq {
-            GripperGeometry::from_urdf(
-                &data_dir.join("gripper/pick-place-robot/urdf/robotiq_2f_85.urdf"),
-            )
-            .map_err(|e| err(e.to_string()))?
-        } else {
-            GripperGeometry::reference()
+        let urdf = GripperSpec::Urdf(data_dir.join("gripper/pick-place-robot/urdf/robotiq_2f_85.urdf"));
+        let (gripper_built, name) = match gripper {
+            BenchGripper::Box => (
+                GripperGeometry::reference().into(),
+                "realistic (DEM, 6 rocks, tube + banana, box gripper)",
+            ),
+            BenchGripper::RobotiqPads => (
+                urdf.build(data_dir, GripperModel::Pads)
+                    .map_err(|e| err(e.to_string()))?,
+                "realistic (DEM, 6 rocks, tube + banana, 2F-85 as pads)",
+            ),
+            BenchGripper::RobotiqArticulated => (
+                urdf.build(data_dir, GripperModel::Articulated)
+                    .map_err(|e| err(e.to_string()))?,
+                "realistic (DEM, 6 rocks, tube + banana, 2F-85 articulated)",
+            ),
         };
         Ok(BenchSetup {
             spec,
@@ -126,12 +146,8 @@ impl BenchSetup {
                 Arc::new(tube_model("tube_ref", &TubeDims::default())),
                 Arc::new(banana.model),
             ],
-            geometry,
-            name: if robotiq {
-                "realistic (DEM, 6 rocks, tube + banana, 2F-85 as pads)"
-            } else {
-                "realistic (DEM, 6 rocks, tube + banana, box gripper)"
-            },
+            gripper: gripper_built,
+            name,
         })
     }
 }
@@ -139,19 +155,28 @@ impl BenchSetup {
 /// Prepared scenes: settled, rendered, gripper added. Scenes that do not settle in view are
 /// passed over (their index is not reused), as `simulate` passes them over.
 fn scenes(setup: &BenchSetup, n: usize) -> Result<Vec<(SimScene, TrialWorld)>, BenchError> {
+    Ok(settled_scenes(setup, n)?
+        .into_par_iter()
+        .map(|s| {
+            let tw = TrialWorld::new(&s.snapshot, &setup.gripper, GripperDrive::default());
+            (s, tw)
+        })
+        .collect())
+}
+
+/// The settled scenes alone (see [`scenes`]).
+fn settled_scenes(setup: &BenchSetup, n: usize) -> Result<Vec<SimScene>, BenchError> {
     let terrain = TerrainSource::load(&setup.spec.ground, &setup.base_dir).map_err(|e| {
         BenchError::Scene {
             index: 0,
             message: e.to_string(),
         }
     })?;
-    let made: Vec<(SimScene, TrialWorld)> = (0..(n as u64) * 2)
+    let made: Vec<SimScene> = (0..(n as u64) * 2)
         .into_par_iter()
         .filter_map(|i| {
             let object = &setup.objects[i as usize % setup.objects.len()];
-            let s = generate_scene(&setup.spec, &terrain, object, 11, i).ok()?;
-            let tw = TrialWorld::new(&s.snapshot, setup.geometry, GripperDrive::default());
-            Some((s, tw))
+            generate_scene(&setup.spec, &terrain, object, 11, i).ok()
         })
         .collect();
     if made.len() < n {
@@ -382,6 +407,95 @@ pub fn bench_shortcuts(
             simulated_steps_per_trial: out.iter().map(|o| f64::from(o.1)).sum::<f64>()
                 / n.max(1) as f64,
         });
+    }
+    Ok(rows)
+}
+
+/// One gripper model's outcomes against the first model's exact outcomes on the same trials.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ModelAgreement {
+    /// Gripper and protocol.
+    pub name: String,
+    pub trials: usize,
+    /// Trials whose outcome equals the first row's (the first gripper, exact protocol).
+    pub agree: usize,
+    /// Trials whose outcome equals this gripper's own exact protocol's (the shortcuts'
+    /// agreement with the model in use).
+    pub agree_own_exact: usize,
+    pub successes: usize,
+    pub trials_per_s: f64,
+    pub simulated_steps_per_trial: f64,
+}
+
+impl ModelAgreement {
+    pub fn agree_percent(&self) -> f64 {
+        100.0 * self.agree as f64 / self.trials.max(1) as f64
+    }
+    pub fn agree_own_exact_percent(&self) -> f64 {
+        100.0 * self.agree_own_exact as f64 / self.trials.max(1) as f64
+    }
+}
+
+/// Runs the same random trials (`trials_per_scene` on each of `scenes_n` scenes of `setup`;
+/// its own gripper is not used) with each of `grippers`, each with the exact protocol and
+/// with `base` (the shortcuts), and counts agreements: with the first gripper's exact
+/// outcomes (which model changes outcomes, and how many) and with the gripper's own exact
+/// outcomes (whether the shortcuts keep that model's outcomes). A control row (the first
+/// gripper, exact, starting 0.1 mm higher) gives the comparison's noise floor.
+pub fn bench_models(
+    setup: &BenchSetup,
+    grippers: &[(&str, Gripper)],
+    scenes_n: usize,
+    trials_per_scene: u32,
+    base: &Protocol,
+) -> Result<Vec<ModelAgreement>, BenchError> {
+    let settled = settled_scenes(setup, scenes_n.max(1))?;
+    let work = trial_list(settled.len(), trials_per_scene);
+    let exact = base.exact();
+    let control = Protocol {
+        approach_tip_height_m: exact.approach_tip_height_m + 1e-4,
+        ..exact
+    };
+    let mut first: Vec<bool> = Vec::new();
+    let mut rows = Vec::new();
+    for (gi, (gname, gripper)) in grippers.iter().enumerate() {
+        let worlds: Vec<TrialWorld> = settled
+            .par_iter()
+            .map(|s| TrialWorld::new(&s.snapshot, gripper, GripperDrive::default()))
+            .collect();
+        let mut own: Vec<bool> = Vec::new();
+        let mut variants = vec![("exact", exact), ("shortcuts", *base)];
+        if gi == 0 {
+            variants.insert(1, ("exact, 0.1 mm higher", control));
+        }
+        for (pname, protocol) in variants {
+            let t0 = Instant::now();
+            let out: Vec<(bool, u32)> = work
+                .par_iter()
+                .map(|&(s, t)| {
+                    let (ok, _, simulated) = one(&settled[s], &worlds[s], t, &protocol);
+                    (ok, simulated)
+                })
+                .collect();
+            let secs = t0.elapsed().as_secs_f64();
+            if first.is_empty() {
+                first = out.iter().map(|o| o.0).collect();
+            }
+            if own.is_empty() {
+                own = out.iter().map(|o| o.0).collect();
+            }
+            let n = out.len();
+            rows.push(ModelAgreement {
+                name: format!("{gname}, {pname}"),
+                trials: n,
+                agree: out.iter().zip(&first).filter(|(o, e)| o.0 == **e).count(),
+                agree_own_exact: out.iter().zip(&own).filter(|(o, e)| o.0 == **e).count(),
+                successes: out.iter().filter(|o| o.0).count(),
+                trials_per_s: n as f64 / secs,
+                simulated_steps_per_trial: out.iter().map(|o| f64::from(o.1)).sum::<f64>()
+                    / n.max(1) as f64,
+            });
+        }
     }
     Ok(rows)
 }

@@ -13,7 +13,7 @@ use grasp_schema::field as f;
 use grasp_schema::{PREDICTIONS, PredictionRecord, TableDef};
 
 use crate::catalog::SceneCatalog;
-use crate::gripper::{GripperDrive, GripperGeometry};
+use crate::gripper::{Gripper, GripperDrive};
 use crate::label::{ImageGrasp, image_to_world};
 use crate::trial::{Protocol, TrialWorld};
 
@@ -200,7 +200,7 @@ fn base(p: &PredictionRecord, error: Option<String>) -> ExecutionRecord {
 pub fn execute(
     predictions: &[PredictionRecord],
     catalog: &SceneCatalog,
-    geometry: GripperGeometry,
+    gripper: &Gripper,
     drive: GripperDrive,
     protocol: &Protocol,
 ) -> Vec<ExecutionRecord> {
@@ -230,7 +230,7 @@ pub fn execute(
                         .collect();
                 }
             };
-            let tw = TrialWorld::new(&scene.snapshot, geometry, drive);
+            let tw = TrialWorld::new(&scene.snapshot, gripper, drive);
             ks.iter()
                 .map(|&k| {
                     let p = &predictions[k];

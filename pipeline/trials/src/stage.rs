@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::catalog::SceneCatalog;
 use crate::execute::{EXECUTIONS, execute};
-use crate::gripper::{GripperDrive, GripperGeometry, GripperSpec};
+use crate::gripper::{Gripper, GripperDrive, GripperModel, GripperSpec};
 use crate::label::{ImageGrasp, Sampling, label_scene};
 use crate::record::{RecordSpec, record_trial};
 use crate::trial::{Protocol, TrialWorld};
@@ -78,9 +78,14 @@ pub struct LabelParams {
     #[serde(default)]
     pub protocol: Protocol,
     /// `reference` (default: the anchor's two-box gripper), `{urdf: path}` (e.g. the
-    /// Robotiq 2F-85, mapped to two pads) or `{custom: {…}}`.
+    /// Robotiq 2F-85) or `{custom: {…}}`.
     #[serde(default)]
     pub gripper: GripperSpec,
+    /// How the gripper is simulated: `pads` (default: two box pads with the gripper's
+    /// dimensions) or `articulated` (the URDF's own links, joints and collision meshes;
+    /// needs `gripper: {urdf: …}`).
+    #[serde(default)]
+    pub gripper_model: GripperModel,
     /// Pad friction and finger motor limits (defaults: the reference's).
     #[serde(default)]
     pub drive: GripperDrive,
@@ -187,7 +192,7 @@ impl StageKind for LabelStage {
     }
 
     fn describe(&self) -> &'static str {
-        "label simulated scenes by grasp trials (floating two-pad gripper, the reference's Monte-Carlo protocol); writes grasps (label_source sim_trial); the scenes stay the simulate stage's"
+        "label simulated scenes by grasp trials (floating gripper, two pads or the URDF's linkage; the reference's Monte-Carlo protocol); writes grasps (label_source sim_trial); the scenes stay the simulate stage's"
     }
 
     fn shardable(&self) -> bool {
@@ -199,6 +204,9 @@ impl StageKind for LabelStage {
         p.protocol.validate()?;
         if let GripperSpec::Custom(g) = &p.gripper {
             g.validate()?;
+        }
+        if p.gripper_model == GripperModel::Articulated && !matches!(p.gripper, GripperSpec::Urdf(_)) {
+            return Err(crate::gripper::GripperError::NeedsUrdf.to_string());
         }
         if p.manual.as_ref().is_some_and(Vec::is_empty) {
             return Err("manual: an empty list; leave it out for random trials".into());
@@ -214,13 +222,14 @@ impl StageKind for LabelStage {
     }
 
     fn run(&self, p: &LabelParams, ctx: &StageContext) -> Result<(), StageError> {
-        let geometry = p.gripper.geometry(&ctx.base_dir).map_err(boxed)?;
+        let gripper = p.gripper.build(&ctx.base_dir, p.gripper_model).map_err(boxed)?;
+        let geometry = gripper.geometry;
         let (cat, sim, present) = catalog(ctx)?;
         let indices: Vec<u64> = (0..cat.len())
             .filter(|i| ctx.shard.is_none_or(|s| s.owns(*i as usize)))
             .collect();
         ctx.info(format!(
-            "{} scenes of `{}`, {} trials each ({}), gripper opening {:.1} mm",
+            "{} scenes of `{}`, {} trials each ({}), gripper opening {:.1} mm ({})",
             indices.len(),
             sim.stage,
             p.manual
@@ -235,7 +244,8 @@ impl StageKind for LabelStage {
                     crate::label::SamplerKind::Mixed => "mixed sampler",
                 }
             },
-            geometry.max_opening_m * 1e3
+            geometry.max_opening_m * 1e3,
+            gripper.model().as_str()
         ));
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(p.threads)
@@ -249,7 +259,7 @@ impl StageKind for LabelStage {
             let results: Vec<SceneResult> = pool.install(|| {
                 part.par_iter()
                     .map(|&i| {
-                        let r = label_one(p, &cat, &present, geometry, i, ctx);
+                        let r = label_one(p, &cat, &present, &gripper, i, ctx);
                         bar.inc(1);
                         r
                     })
@@ -297,10 +307,11 @@ fn label_one(
     p: &LabelParams,
     cat: &SceneCatalog,
     present: &HashSet<String>,
-    geometry: GripperGeometry,
+    gripper: &Gripper,
     index: u64,
     ctx: &StageContext,
 ) -> SceneResult {
+    let geometry = gripper.geometry;
     // A scene that fails to regenerate failed in the simulate stage too (same draws).
     let Ok(scene) = cat.scene(index) else {
         return SceneResult {
@@ -319,7 +330,7 @@ fn label_one(
             )),
         };
     }
-    let tw = TrialWorld::new(&scene.snapshot, geometry, p.drive);
+    let tw = TrialWorld::new(&scene.snapshot, gripper, p.drive);
     let manual: Option<Vec<ImageGrasp>> = p.manual.as_ref().map(|m| {
         m.iter()
             .filter(|g| g.scene_index.is_none_or(|s| s == index))
@@ -380,6 +391,9 @@ pub struct ExecuteParams {
     /// Gripper (default `reference`).
     #[serde(default)]
     pub gripper: GripperSpec,
+    /// `pads` (default) or `articulated`, as for `label`.
+    #[serde(default)]
+    pub gripper_model: GripperModel,
     #[serde(default)]
     pub drive: GripperDrive,
     /// Only predictions of this subset, e.g. `test` (default: all).
@@ -465,6 +479,9 @@ impl StageKind for ExecuteStage {
         if let GripperSpec::Custom(g) = &p.gripper {
             g.validate()?;
         }
+        if p.gripper_model == GripperModel::Articulated && !matches!(p.gripper, GripperSpec::Urdf(_)) {
+            return Err(crate::gripper::GripperError::NeedsUrdf.to_string());
+        }
         Ok(())
     }
 
@@ -476,7 +493,7 @@ impl StageKind for ExecuteStage {
     }
 
     fn run(&self, p: &ExecuteParams, ctx: &StageContext) -> Result<(), StageError> {
-        let geometry = p.gripper.geometry(&ctx.base_dir).map_err(boxed)?;
+        let gripper = p.gripper.build(&ctx.base_dir, p.gripper_model).map_err(boxed)?;
         let (cat, _, _) = catalog(ctx)?;
         let mut preds: Vec<PredictionRecord> = Vec::new();
         for dir in ctx.input_tables(Table::Predictions) {
@@ -513,7 +530,7 @@ impl StageKind for ExecuteStage {
             .num_threads(p.threads)
             .build()
             .map_err(|e| StageError::msg(format!("thread pool: {e}")))?;
-        let rows = pool.install(|| execute(&preds, &cat, geometry, p.drive, &p.protocol));
+        let rows = pool.install(|| execute(&preds, &cat, &gripper, p.drive, &p.protocol));
         let mut writer = ctx.writer(EXECUTIONS)?;
         writer.write_rows(&rows)?;
         writer.finish()?;

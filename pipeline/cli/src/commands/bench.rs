@@ -78,8 +78,9 @@ pub enum BenchWhat {
         /// sample data; compare with the anchor's `--ground dem --rocks 6`).
         #[arg(long, default_value = "reference")]
         scene: String,
-        /// On the realistic scene: `robotiq` (the 2F-85 URDF, as `label` maps it) or `box` (the
-        /// reference's two-box gripper, the anchor's).
+        /// On the realistic scene: `robotiq` (the 2F-85 URDF mapped to two pads, `label`'s
+        /// `gripper_model: pads`), `robotiq-articulated` (its own linkage, `gripper_model:
+        /// articulated`) or `box` (the reference's two-box gripper, the anchor's).
         #[arg(long, default_value = "robotiq")]
         gripper: String,
     },
@@ -97,6 +98,16 @@ pub enum BenchWhat {
         /// As for `trials`.
         #[arg(long, default_value = "robotiq")]
         gripper: String,
+    },
+    /// The gripper models against each other on the same random trials of the realistic
+    /// scenes: the 2F-85 as two pads and articulated, each with the exact protocol and with
+    /// the shortcuts, plus a noise-floor control; outcomes that agree and the speed of each.
+    /// The headline is the articulated model's agreement with the pads (both exact).
+    Models {
+        #[arg(long, default_value_t = 64)]
+        scenes: usize,
+        #[arg(long, default_value_t = 32)]
+        trials_per_scene: u32,
     },
     /// Training images per second (`SGD` step, `MSE` loss) and inference images per second,
     /// all cores (reference: `../shared/anchors/bench_torch_train.py`, PyTorch with oneDNN).
@@ -135,11 +146,14 @@ fn bench_scene(name: &str) -> Result<grasp_sim::bench::BenchScene> {
 
 /// The trials benchmarks' scene and gripper, by name.
 fn trials_setup(scene: &str, gripper: &str) -> Result<grasp_trials::bench::BenchSetup> {
-    use grasp_trials::bench::BenchSetup;
+    use grasp_trials::bench::{BenchGripper, BenchSetup};
     let robotiq = match gripper {
-        "robotiq" => true,
-        "box" => false,
-        other => anyhow::bail!("unknown bench gripper `{other}` (robotiq, box)"),
+        "robotiq" => BenchGripper::RobotiqPads,
+        "robotiq-articulated" => BenchGripper::RobotiqArticulated,
+        "box" => BenchGripper::Box,
+        other => anyhow::bail!(
+            "unknown bench gripper `{other}` (robotiq, robotiq-articulated, box)"
+        ),
     };
     Ok(match scene {
         "reference" => BenchSetup::reference(),
@@ -350,6 +364,56 @@ pub fn bench(args: &BenchArgs) -> Result<()> {
                 out,
                 "shortcuts: {:.2} percent agreement",
                 all.agree_percent()
+            )?;
+        }
+        BenchWhat::Models {
+            scenes,
+            trials_per_scene,
+        } => {
+            use grasp_trials::bench::{BenchGripper, BenchSetup};
+            let data = crate::sample_data_dir();
+            let pads = BenchSetup::realistic(&data, BenchGripper::RobotiqPads)?;
+            let art = BenchSetup::realistic(&data, BenchGripper::RobotiqArticulated)?;
+            let rows = grasp_trials::bench::bench_models(
+                &pads,
+                &[("pads", pads.gripper.clone()), ("articulated", art.gripper.clone())],
+                *scenes,
+                *trials_per_scene,
+                &grasp_trials::trial::Protocol::default(),
+            )?;
+            writeln!(out, "scene: realistic (DEM, 6 rocks, tube + banana), the 2F-85")?;
+            writeln!(
+                out,
+                "{:<34} {:>7} {:>16} {:>16} {:>10} {:>9} {:>11}",
+                "gripper, protocol",
+                "trials",
+                "agree pads %",
+                "agree own exact %",
+                "successes",
+                "trials/s",
+                "steps/trial"
+            )?;
+            for r in &rows {
+                writeln!(
+                    out,
+                    "{:<34} {:>7} {:>16.2} {:>16.2} {:>10} {:>9.1} {:>11.1}",
+                    r.name,
+                    r.trials,
+                    r.agree_percent(),
+                    r.agree_own_exact_percent(),
+                    r.successes,
+                    r.trials_per_s,
+                    r.simulated_steps_per_trial
+                )?;
+            }
+            let art_exact = rows
+                .iter()
+                .find(|r| r.name == "articulated, exact")
+                .expect("an articulated exact row");
+            writeln!(
+                out,
+                "models: {:.2} percent agreement",
+                art_exact.agree_percent()
             )?;
         }
         BenchWhat::Train {
