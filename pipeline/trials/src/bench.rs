@@ -129,12 +129,12 @@ impl BenchSetup {
                 "realistic (DEM, 6 rocks, tube + banana, box gripper)",
             ),
             BenchGripper::RobotiqPads => (
-                urdf.build(data_dir, GripperModel::Pads)
+                urdf.build(Path::new("."), GripperModel::Pads)
                     .map_err(|e| err(e.to_string()))?,
                 "realistic (DEM, 6 rocks, tube + banana, 2F-85 as pads)",
             ),
             BenchGripper::RobotiqArticulated => (
-                urdf.build(data_dir, GripperModel::Articulated)
+                urdf.build(Path::new("."), GripperModel::Articulated)
                     .map_err(|e| err(e.to_string()))?,
                 "realistic (DEM, 6 rocks, tube + banana, 2F-85 articulated)",
             ),

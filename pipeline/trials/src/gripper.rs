@@ -823,6 +823,16 @@ impl GripperBodies {
         }
     }
 
+    /// The most the fingertips can move down (away from the palm) as the fingers close from
+    /// any opening, metres: 0 for the pads (they slide level), the linkage's arc for the
+    /// articulated model.
+    pub fn close_drop_m(&self) -> f32 {
+        match &self.model {
+            Drive::Pads { .. } => 0.0,
+            Drive::Linkage { linkage, .. } => linkage.max_pad_drop_m() as f32,
+        }
+    }
+
     /// Sets the fingers' motors towards `target_q` (each pad's distance from the centre
     /// line), with the speed and force limits. Call once per step.
     ///

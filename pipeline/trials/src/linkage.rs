@@ -643,6 +643,32 @@ impl Linkage {
         ((self.opening_m(b) - self.opening_m(a)) / (b - a)).abs()
     }
 
+    /// The most a pad moves down (palm −z) between any two actuations, m: how much lower the
+    /// fingertips can reach as the fingers close than where they were.
+    pub fn max_pad_drop_m(&self) -> f64 {
+        let z: Vec<[f64; 2]> = (0..TABLE)
+            .map(|i| {
+                let p = self.pad_points(i as f64 / (TABLE - 1) as f64);
+                [p[0].z, p[1].z]
+            })
+            .collect();
+        let mut drop = 0.0f64;
+        for side in 0..2 {
+            let mut high = f64::NEG_INFINITY;
+            for zi in &z {
+                high = high.max(zi[side]);
+                drop = drop.max(high - zi[side]);
+            }
+            // And closing the other way (a hand whose opening grows with s).
+            let mut high = f64::NEG_INFINITY;
+            for zi in z.iter().rev() {
+                high = high.max(zi[side]);
+                drop = drop.max(high - zi[side]);
+            }
+        }
+        drop
+    }
+
     /// The largest and the smallest opening, m.
     pub fn opening_range_m(&self) -> (f64, f64) {
         let (a, b) = (self.opening_by_s[0], self.opening_by_s[TABLE - 1]);
@@ -890,6 +916,8 @@ mod tests {
             let drop = a[k].z - b[k].z;
             assert!((0.008..0.015).contains(&drop), "{a:?} → {b:?}");
         }
+        let most = lk.max_pad_drop_m();
+        assert!(most >= (a[0].z - b[0].z) - 1e-12 && most < 0.015, "{most}");
         // The URDF's two sides differ by under half a millimetre.
         assert!((a[0].z - a[1].z).abs() < 1e-6 && (b[0].z - b[1].z).abs() < 5e-4);
         let pad = lk.bodies[lk.pads[0].0].links[0].as_str();

@@ -388,6 +388,10 @@ impl TrialWorld {
         let dt = world.physics.integration_parameters.dt;
         let ground = world.scene.terrain.height_at(cmd.x_m, cmd.y_m);
         let tip = g.geometry.tip_offset_m;
+        // How far below the open pose's fingertips the closing fingers can still reach (the
+        // 2F-85's pads swing down about 11 mm as they close; 0 for the pads model): the
+        // decided-outcome tests below measure "below the fingertips" from there.
+        let drop = f64::from(g.close_drop_m());
         let yaw = cmd.yaw_rad as f32;
         let w = cmd.opening_m.clamp(0.0, g.geometry.max_opening_m) as f32;
         let mut zb = ground + pr.approach_tip_height_m + tip;
@@ -456,13 +460,13 @@ impl TrialWorld {
         let shut_empty = |world: &SimWorld| {
             g.opening_m(&world.physics) < shut
                 && (!g.touches_body(&world.physics, self.object, tol)
-                    || body_top_z(world, self.object) <= (zb - tip) as f32 + EMPTY_OPENING_M)
+                    || body_top_z(world, self.object) <= (zb - tip - drop) as f32 + EMPTY_OPENING_M)
         };
         // The pads came down on top of the object: it lies wholly below the fingertips, so
         // the pads, closing sideways and then rising, can push it down or aside but never get
         // it between them nor raise it; the trial fails whatever the close does.
         let on_top = pr.skip_lift_when_empty
-            && body_top_z(&world, self.object) <= (zb - tip) as f32 + EMPTY_OPENING_M;
+            && body_top_z(&world, self.object) <= (zb - tip - drop) as f32 + EMPTY_OPENING_M;
         let mut empty = on_top;
         let mut simulated_to = SimulatedTo::End;
         if on_top {
@@ -522,7 +526,7 @@ impl TrialWorld {
                     let settled = resting && rested;
                     rested = resting;
                     if (settled || !resting)
-                        && reach_z + DROPPED_MARGIN_M < g.bottom_z_m(&world.physics)
+                        && reach_z + DROPPED_MARGIN_M < g.bottom_z_m(&world.physics) - drop
                         && !g.touches_body(&world.physics, self.object, tol)
                     {
                         steps += total - (k + 1);

@@ -1,0 +1,189 @@
+#!/usr/bin/env python3
+"""Replay a Robotiq 2F-85 trial list in PyBullet driving the URDF itself, and report how its
+outcomes agree with ours (the `pads` and the `articulated` model).
+
+PyBullet runs the gripper the way PyBullet grasping code does (e.g. the UR5 + Robotiq
+examples): the URDF loaded as one multibody, every joint's default motor switched off, each
+mimic joint tied to `finger_joint` by a `JOINT_GEAR` constraint (gear ratio −multiplier,
+erp 1), `finger_joint` under `POSITION_CONTROL` with a force and speed limit, and the floating
+base held by a `JOINT_FIXED` constraint moved every step, as the anchor moves its box
+gripper. PyBullet treats each link's STL collision mesh as its convex hull. Scene and
+protocol are the anchor's (`shared/anchors/bench_pybullet_grasp.py`, constants imported so
+they cannot drift): the plane, the reference tube (the 32-segment mesh) at the pose our
+simulator settled it in, Mars gravity, 240 Hz, 50 solver iterations.
+
+The torque and speed limits of `finger_joint` come from the trial list's header: those that
+give the pads our drive's 10 N and 0.1 m/s at the open pose (the URDF's own `effort` is
+1000 N·m, which the anchor's 10 N pads would not match).
+
+Input: the JSON written by
+`cargo run --release -p grasp-trials --example agreement_export_robotiq -- OUT.json S T`.
+Usage: replay_pybullet_robotiq.py TRIALS.json [--anchors DIR] [--settle-steps 48] [--out R.json]
+"""
+import argparse
+import json
+import os
+import sys
+import tempfile
+import time
+
+import pybullet as p
+
+
+def quat_mul(a, b):
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return [aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz]
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("trials")
+    ap.add_argument("--anchors", default=os.path.join(os.path.dirname(os.path.abspath(__file__)),
+                                                       "../../../../shared/anchors"))
+    ap.add_argument("--settle-steps", type=int, default=48)
+    ap.add_argument("--gear-max-force", type=float, default=100.0)
+    ap.add_argument("--out", default=None)
+    a = ap.parse_args()
+    sys.path.insert(0, os.path.abspath(a.anchors))
+    import bench_pybullet_grasp as B  # noqa: E402  (the anchor: constants and tube writer)
+
+    tube_obj = B.TUBE_OBJ if os.path.exists(B.TUBE_OBJ) else os.path.join(tempfile.mkdtemp(), "tube_32.obj")
+    if not os.path.exists(tube_obj):
+        B.write_tube_obj(tube_obj)
+
+    data = json.load(open(a.trials))
+    hdr = {k: v for k, v in data.items() if k != "scenes"}
+    c = p.connect(p.DIRECT)
+    rows = []
+    t_trials = 0.0
+    for sc in data["scenes"]:
+        p.resetSimulation(physicsClientId=c)
+        p.setTimeStep(B.TIMESTEP, physicsClientId=c)
+        p.setPhysicsEngineParameter(numSolverIterations=B.NUM_SOLVER_ITERATIONS,
+                                    numSubSteps=B.NUM_SUB_STEPS, physicsClientId=c)
+        p.setGravity(*B.GRAVITY, physicsClientId=c)
+        pc = p.createCollisionShape(p.GEOM_PLANE, planeNormal=[0, 0, 1], physicsClientId=c)
+        plane = p.createMultiBody(0, pc, -1, [0, 0, 0], physicsClientId=c)
+        p.changeDynamics(plane, -1, lateralFriction=B.PLANE_LATERAL_FRICTION, physicsClientId=c)
+        tc = p.createCollisionShape(p.GEOM_MESH, fileName=tube_obj, physicsClientId=c)
+        tube = p.createMultiBody(B.TUBE_MASS, tc, -1, sc["tube_pos"], sc["tube_quat_xyzw"], physicsClientId=c)
+        p.changeDynamics(tube, -1, lateralFriction=B.TUBE_LATERAL_FRICTION,
+                         rollingFriction=B.TUBE_ROLLING_FRICTION, spinningFriction=B.TUBE_SPINNING_FRICTION,
+                         restitution=B.TUBE_RESTITUTION, physicsClientId=c)
+        park = list(B.GRIPPER_PARK)
+        grip = p.loadURDF(hdr["urdf"], park, [0, 0, 0, 1], physicsClientId=c)
+        joints = {}
+        mimic = {}
+        for j in range(p.getNumJoints(grip, physicsClientId=c)):
+            info = p.getJointInfo(grip, j, physicsClientId=c)
+            joints[info[1].decode()] = j
+            p.changeDynamics(grip, j, lateralFriction=hdr["friction"], physicsClientId=c)
+            # PyBullet's default velocity motors hold every joint; switch them off.
+            p.setJointMotorControl2(grip, j, p.VELOCITY_CONTROL, targetVelocity=0, force=0,
+                                    physicsClientId=c)
+        p.changeDynamics(grip, -1, lateralFriction=hdr["friction"], physicsClientId=c)
+        # The URDF's mimic rules (pybullet does not read <mimic>): parse them from the file.
+        import xml.etree.ElementTree as ET
+        for je in ET.parse(hdr["urdf"]).getroot().iter("joint"):
+            m = je.find("mimic")
+            if m is not None:
+                mimic[je.get("name")] = (m.get("joint"), float(m.get("multiplier", 1.0)),
+                                         float(m.get("offset", 0.0)))
+        act = joints[hdr["actuated_joint"]]
+        for name, (parent, mult, _off) in mimic.items():
+            cid = p.createConstraint(grip, joints[parent], grip, joints[name], jointType=p.JOINT_GEAR,
+                                     jointAxis=[0, 1, 0], parentFramePosition=[0, 0, 0],
+                                     childFramePosition=[0, 0, 0], physicsClientId=c)
+            p.changeConstraint(cid, gearRatio=-mult, maxForce=a.gear_max_force, erp=1, physicsClientId=c)
+        con = p.createConstraint(grip, -1, -1, -1, p.JOINT_FIXED, [0, 0, 0], [0, 0, 0], park,
+                                 physicsClientId=c)
+        p.changeConstraint(con, park, [0, 0, 0, 1], maxForce=B.GRIP_CONSTRAINT_MAX_FORCE, physicsClientId=c)
+        for _ in range(a.settle_steps):
+            p.stepSimulation(physicsClientId=c)
+        z0 = p.getBasePositionAndOrientation(tube, physicsClientId=c)[0][2]
+        state = p.saveState(physicsClientId=c)
+        pads = [joints[n] for n in joints if "inner_finger" in n and "joint" in n]
+        bip = hdr["base_in_palm_m"]
+        bq = hdr["base_in_palm_quat_xyzw"]
+        t0 = time.perf_counter()
+        for t in sc["trials"]:
+            gx, gy, yaw, theta = t["x"], t["y"], t["yaw"], t["theta"]
+            qy = p.getQuaternionFromEuler([0, 0, yaw])
+            orn = quat_mul(qy, bq)
+            off = p.rotateVector(qy, bip) if hasattr(p, "rotateVector") else None
+            if off is None:
+                import math
+                cy, sy = math.cos(yaw), math.sin(yaw)
+                off = [cy * bip[0] - sy * bip[1], sy * bip[0] + cy * bip[1], bip[2]]
+
+            def base_at(zb):
+                return [gx + off[0], gy + off[1], zb + off[2]]
+
+            p.restoreState(state, physicsClientId=c)
+            zb = B.APPROACH_TIP_Z + hdr["tip_offset_m"]
+            p.resetBasePositionAndOrientation(grip, base_at(zb), orn, physicsClientId=c)
+            p.resetBaseVelocity(grip, [0, 0, 0], [0, 0, 0], physicsClientId=c)
+            p.resetJointState(grip, act, theta, 0.0, physicsClientId=c)
+            for name, (_parent, mult, offs) in mimic.items():
+                p.resetJointState(grip, joints[name], mult * theta + offs, 0.0, physicsClientId=c)
+
+            def drive(target):
+                p.setJointMotorControl2(grip, act, p.POSITION_CONTROL, targetPosition=target,
+                                        force=hdr["finger_torque_nm"],
+                                        maxVelocity=hdr["finger_max_speed_radps"], physicsClientId=c)
+
+            drive(theta)
+            p.changeConstraint(con, base_at(zb), orn, maxForce=B.GRIP_CONSTRAINT_MAX_FORCE, physicsClientId=c)
+            for _ in range(B.PRE_STEPS):
+                p.stepSimulation(physicsClientId=c)
+            dz = B.DESCEND_SPEED * B.TIMESTEP
+            for _ in range(B.DESCEND_MAX_STEPS):
+                zb -= dz
+                p.changeConstraint(con, base_at(zb), orn, maxForce=B.GRIP_CONSTRAINT_MAX_FORCE,
+                                   physicsClientId=c)
+                p.stepSimulation(physicsClientId=c)
+                if p.getContactPoints(bodyA=grip, physicsClientId=c):
+                    break
+                if zb - hdr["tip_offset_m"] <= B.Z_LIMIT_TIP:
+                    break
+            drive(hdr["theta_closed"])
+            for _ in range(B.CLOSE_STEPS):
+                p.stepSimulation(physicsClientId=c)
+            for _ in range(B.LIFT_STEPS):
+                zb += B.LIFT_SPEED * B.TIMESTEP
+                p.changeConstraint(con, base_at(zb), orn, maxForce=B.GRIP_CONSTRAINT_MAX_FORCE,
+                                   physicsClientId=c)
+                p.stepSimulation(physicsClientId=c)
+            for _ in range(B.HOLD_STEPS):
+                p.stepSimulation(physicsClientId=c)
+            tz = p.getBasePositionAndOrientation(tube, physicsClientId=c)[0][2]
+            touch = [bool(p.getContactPoints(bodyA=grip, bodyB=tube, linkIndexA=k, physicsClientId=c))
+                     for k in pads]
+            ok = (tz - z0 >= B.SUCCESS_MIN_LIFT) and all(touch)
+            rows.append(dict(scene=sc["scene"], pybullet=ok, pybullet_lift=tz - z0,
+                             pads=bool(t["pads_success"]), articulated=bool(t["articulated_success"])))
+        t_trials += time.perf_counter() - t0
+    p.disconnect(c)
+    n = max(1, len(rows))
+
+    def agree(k1, k2):
+        return sum(1 for r in rows if r[k1] == r[k2]) / n
+
+    res = dict(trials=len(rows), pybullet_success=sum(r["pybullet"] for r in rows) / n,
+               pads_success=sum(r["pads"] for r in rows) / n,
+               articulated_success=sum(r["articulated"] for r in rows) / n,
+               pads_vs_pybullet=agree("pads", "pybullet"),
+               articulated_vs_pybullet=agree("articulated", "pybullet"),
+               pads_vs_articulated=agree("pads", "articulated"),
+               pybullet_trials_per_s=len(rows) / max(t_trials, 1e-9))
+    print(json.dumps(res))
+    if a.out:
+        json.dump(dict(summary=res, rows=rows), open(a.out, "w"), indent=1)
+
+
+if __name__ == "__main__":
+    main()
