@@ -47,6 +47,7 @@ def main():
     ap.add_argument("--settle-steps", type=int, default=48)
     ap.add_argument("--gear-max-force", type=float, default=100.0)
     ap.add_argument("--out", default=None)
+    ap.add_argument("--verbose", action="store_true")
     a = ap.parse_args()
     sys.path.insert(0, os.path.abspath(a.anchors))
     import bench_pybullet_grasp as B  # noqa: E402  (the anchor: constants and tube writer)
@@ -99,6 +100,10 @@ def main():
                                      jointAxis=[0, 1, 0], parentFramePosition=[0, 0, 0],
                                      childFramePosition=[0, 0, 0], physicsClientId=c)
             p.changeConstraint(cid, gearRatio=-mult, maxForce=a.gear_max_force, erp=1, physicsClientId=c)
+            # This URDF's limits contradict its own mimic rules (lower 0 on joints that mimic
+            # with −1); PyBullet enforces them and the linkage locks, so lift them (our model
+            # applies limits to the actuated joint only).
+            p.changeDynamics(grip, joints[name], jointLowerLimit=-3.2, jointUpperLimit=3.2, physicsClientId=c)
         con = p.createConstraint(grip, -1, -1, -1, p.JOINT_FIXED, [0, 0, 0], [0, 0, 0], park,
                                  physicsClientId=c)
         p.changeConstraint(con, park, [0, 0, 0, 1], maxForce=B.GRIP_CONSTRAINT_MAX_FORCE, physicsClientId=c)
@@ -107,6 +112,7 @@ def main():
         z0 = p.getBasePositionAndOrientation(tube, physicsClientId=c)[0][2]
         state = p.saveState(physicsClientId=c)
         pads = [joints[n] for n in joints if "inner_finger" in n and "joint" in n]
+        com_local = p.getDynamicsInfo(grip, -1, physicsClientId=c)[3]
         bip = hdr["base_in_palm_m"]
         bq = hdr["base_in_palm_quat_xyzw"]
         t0 = time.perf_counter()
@@ -114,14 +120,14 @@ def main():
             gx, gy, yaw, theta = t["x"], t["y"], t["yaw"], t["theta"]
             qy = p.getQuaternionFromEuler([0, 0, yaw])
             orn = quat_mul(qy, bq)
-            off = p.rotateVector(qy, bip) if hasattr(p, "rotateVector") else None
-            if off is None:
-                import math
-                cy, sy = math.cos(yaw), math.sin(yaw)
-                off = [cy * bip[0] - sy * bip[1], sy * bip[0] + cy * bip[1], bip[2]]
+            off = p.rotateVector(qy, bip)
+
+            # PyBullet places and constrains a multibody's base by its inertial frame (the
+            # centre of mass), not by the link frame: move the link frame where ours is.
+            com = p.rotateVector(orn, com_local)
 
             def base_at(zb):
-                return [gx + off[0], gy + off[1], zb + off[2]]
+                return [gx + off[0] + com[0], gy + off[1] + com[1], zb + off[2] + com[2]]
 
             p.restoreState(state, physicsClientId=c)
             zb = B.APPROACH_TIP_Z + hdr["tip_offset_m"]
@@ -151,8 +157,17 @@ def main():
                 if zb - hdr["tip_offset_m"] <= B.Z_LIMIT_TIP:
                     break
             drive(hdr["theta_closed"])
-            for _ in range(B.CLOSE_STEPS):
+            if a.verbose:
+                print("descent ended: tip height", zb - hdr["tip_offset_m"], "contacts",
+                      [(q[2], q[3], q[4], round(q[8], 4)) for q in p.getContactPoints(bodyA=grip, physicsClientId=c)],
+                      file=sys.stderr)
+            for k in range(B.CLOSE_STEPS):
                 p.stepSimulation(physicsClientId=c)
+                if a.verbose and k % 20 == 0:
+                    print("close", k, "finger", round(p.getJointState(grip, act, physicsClientId=c)[0], 4),
+                          "joints", [round(p.getJointState(grip, j, physicsClientId=c)[0], 3) for j in range(8)],
+                          "contacts", sorted({(q[2], q[3]) for q in p.getContactPoints(bodyA=grip, physicsClientId=c)}),
+                          file=sys.stderr)
             for _ in range(B.LIFT_STEPS):
                 zb += B.LIFT_SPEED * B.TIMESTEP
                 p.changeConstraint(con, base_at(zb), orn, maxForce=B.GRIP_CONSTRAINT_MAX_FORCE,
@@ -161,6 +176,9 @@ def main():
             for _ in range(B.HOLD_STEPS):
                 p.stepSimulation(physicsClientId=c)
             tz = p.getBasePositionAndOrientation(tube, physicsClientId=c)[0][2]
+            if a.verbose:
+                print("trial", t, "tube rise", tz - z0, "finger", p.getJointState(grip, act, physicsClientId=c)[0],
+                      "base", p.getBasePositionAndOrientation(grip, physicsClientId=c)[0], file=sys.stderr)
             touch = [bool(p.getContactPoints(bodyA=grip, bodyB=tube, linkIndexA=k, physicsClientId=c))
                      for k in pads]
             ok = (tz - z0 >= B.SUCCESS_MIN_LIFT) and all(touch)

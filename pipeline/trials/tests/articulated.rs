@@ -114,3 +114,34 @@ fn both_models_read_the_same_opening_and_reach_from_the_urdf() {
     let parts: Vec<usize> = lk.bodies.iter().map(|b| b.parts.len()).collect();
     assert_eq!(parts.iter().sum::<usize>(), 8, "{parts:?}");
 }
+
+/// The shortcuts with the articulated 2F-85 on the scenes users label (the `HiRISE` DEM, 6
+/// rocks, the tube and the YCB banana), against every step simulated: the decided-outcome
+/// shortcuts change no outcome (they measure "below the fingertips" from the lowest the
+/// closing fingers reach); the free-air fast-forward at most one in 24, as often as a start
+/// 0.1 mm higher changes an outcome (the 1,024-trial figures are `grasp bench shortcuts
+/// --gripper robotiq-articulated`'s).
+#[test]
+fn the_shortcuts_keep_the_articulated_outcomes_on_the_realistic_scenes() {
+    use grasp_trials::bench::{BenchGripper, BenchSetup, bench_shortcuts};
+    let Some(data) = grasp_io::sample_data::root_with("terrain/mars_hirise") else {
+        return;
+    };
+    let setup = BenchSetup::realistic(&data, BenchGripper::RobotiqArticulated).unwrap();
+    let rows = bench_shortcuts(&setup, 4, 12, &Protocol::default()).unwrap();
+    let row = |name: &str| {
+        rows.iter()
+            .find(|r| r.protocol == name)
+            .unwrap_or_else(|| panic!("no row {name}"))
+    };
+    let exact = row("exact");
+    assert_eq!(exact.trials, 48);
+    assert!(exact.successes > 0, "no exact success: nothing to compare");
+    for name in ["shut on nothing", "dropped, at rest"] {
+        assert_eq!(row(name).agree, 48, "{:?}", row(name));
+    }
+    for name in ["free-air fast-forward", "all (the default)"] {
+        assert!(row(name).agree >= 46, "{:?}", row(name));
+    }
+}
+
