@@ -85,6 +85,9 @@ stages:
     params:
       sampling: { trials_per_scene: 40, sampler: mixed }
       gripper: { urdf: ../../../shared/data/gripper/pick-place-robot/urdf/robotiq_2f_85.urdf }
+      # The figures above were measured with the 2F-85 mapped to two pads, so this study keeps
+      # that model until it is rerun with the articulated one (the default since).
+      gripper_model: pads
       seed: 11
   sim_splits:
     kind: split
@@ -141,6 +144,7 @@ stages:
     params:
       subset: val
       gripper: { urdf: ../../../shared/data/gripper/pick-place-robot/urdf/robotiq_2f_85.urdf }
+      gripper_model: pads
   execute_map:
     kind: execute
     inputs: [finetune_map, sim, objects]
@@ -148,6 +152,7 @@ stages:
     params:
       subset: val
       gripper: { urdf: ../../../shared/data/gripper/pick-place-robot/urdf/robotiq_2f_85.urdf }
+      gripper_model: pads
   execute_map_last:
     kind: execute
     inputs: [finetune_map, sim, objects]
@@ -156,6 +161,7 @@ stages:
       subset: val
       checkpoint: last
       gripper: { urdf: ../../../shared/data/gripper/pick-place-robot/urdf/robotiq_2f_85.urdf }
+      gripper_model: pads
   report:
     kind: report
     inputs: [jacquard, splits, sim, label, sim_splits, public, finetune, finetune_map, evaluate, execute, execute_map, execute_map_last]

@@ -79,10 +79,11 @@ stages:
   label:
     kind: label
     inputs: [sim, objects]
-    description: Monte-Carlo grasp trials of the Robotiq 2F-85 (mapped to two pads) on every Mars scene, half the reference's random draws, half antipodal proposals; successes and failures kept.
+    description: Monte-Carlo grasp trials of the Robotiq 2F-85 (its URDF's linkage, the z-limit for the closing fingertips) on every Mars scene, half the reference's random draws, half antipodal proposals; successes and failures kept.
     params:
       sampling: { trials_per_scene: 24, sampler: mixed }
       gripper: { urdf: ../../../shared/data/gripper/pick-place-robot/urdf/robotiq_2f_85.urdf }
+      protocol: { z_limit_tips: closing }
       seed: 7
       record: { scenes: [0], trials: [0] }
   sim_splits:
@@ -145,6 +146,7 @@ stages:
     params:
       subset: val
       gripper: { urdf: ../../../shared/data/gripper/pick-place-robot/urdf/robotiq_2f_85.urdf }
+      protocol: { z_limit_tips: closing }
   execute_map:
     kind: execute
     inputs: [finetune_map, sim, objects]
@@ -152,6 +154,7 @@ stages:
     params:
       subset: val
       gripper: { urdf: ../../../shared/data/gripper/pick-place-robot/urdf/robotiq_2f_85.urdf }
+      protocol: { z_limit_tips: closing }
   report:
     kind: report
     inputs: [jacquard, cornell, graspnet, splits, augmented, sim, label, sim_splits, public, tune, finetune, finetune_map, evaluate, execute, execute_map]

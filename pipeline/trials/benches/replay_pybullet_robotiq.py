@@ -118,6 +118,8 @@ def main():
         t0 = time.perf_counter()
         for t in sc["trials"]:
             gx, gy, yaw, theta = t["x"], t["y"], t["yaw"], t["theta"]
+            # Palm to fingertips at this opening (the pads sit lower the less the 2F-85 opens).
+            tip = t.get("tip_offset_m", hdr["tip_offset_m"])
             qy = p.getQuaternionFromEuler([0, 0, yaw])
             orn = quat_mul(qy, bq)
             off = p.rotateVector(qy, bip)
@@ -130,7 +132,7 @@ def main():
                 return [gx + off[0] + com[0], gy + off[1] + com[1], zb + off[2] + com[2]]
 
             p.restoreState(state, physicsClientId=c)
-            zb = B.APPROACH_TIP_Z + hdr["tip_offset_m"]
+            zb = B.APPROACH_TIP_Z + tip
             p.resetBasePositionAndOrientation(grip, base_at(zb), orn, physicsClientId=c)
             p.resetBaseVelocity(grip, [0, 0, 0], [0, 0, 0], physicsClientId=c)
             p.resetJointState(grip, act, theta, 0.0, physicsClientId=c)
@@ -154,11 +156,11 @@ def main():
                 p.stepSimulation(physicsClientId=c)
                 if p.getContactPoints(bodyA=grip, physicsClientId=c):
                     break
-                if zb - hdr["tip_offset_m"] <= B.Z_LIMIT_TIP:
+                if zb - tip <= B.Z_LIMIT_TIP:
                     break
             drive(hdr["theta_closed"])
             if a.verbose:
-                print("descent ended: tip height", zb - hdr["tip_offset_m"], "contacts",
+                print("descent ended: tip height", zb - tip, "contacts",
                       [(q[2], q[3], q[4], round(q[8], 4)) for q in p.getContactPoints(bodyA=grip, physicsClientId=c)],
                       file=sys.stderr)
             for k in range(B.CLOSE_STEPS):

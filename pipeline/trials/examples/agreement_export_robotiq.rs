@@ -2,7 +2,7 @@
 //! our outcomes for both gripper models (`pads`, `articulated`; exact protocol) as JSON, for
 //! `benches/replay_pybullet_robotiq.py` to replay with PyBullet driving the same URDF.
 //!
-//! `cargo run --release -p grasp-trials --example agreement_export_robotiq -- OUT.json [scenes] [trials]`
+//! `cargo run --release -p grasp-trials --example agreement_export_robotiq -- OUT.json [scenes] [trials] [antipodal]`
 //!
 //! The header carries what PyBullet needs to run the same command: where the URDF's base
 //! link sits in our palm frame, the palm-to-fingertip offset, the actuated angle of each
@@ -29,12 +29,19 @@ fn main() {
         .unwrap_or_else(|| "agreement_robotiq.json".into());
     let scenes: u64 = args.next().and_then(|a| a.parse().ok()).unwrap_or(20);
     let per: u32 = args.next().and_then(|a| a.parse().ok()).unwrap_or(10);
+    // `antipodal` for the antipodal proposals from the mask (default: the reference's draws).
+    let sampler = match args.next().as_deref() {
+        Some("antipodal") => grasp_trials::label::SamplerKind::Antipodal,
+        _ => grasp_trials::label::SamplerKind::Reference,
+    };
     let urdf = grasp_io::sample_data::find("gripper/pick-place-robot/urdf/robotiq_2f_85.urdf")
         .expect("the sample data (../shared/data or GRASP_SAMPLE_DATA)");
     let spec = GripperSpec::Urdf(urdf.clone());
     let dot = std::path::Path::new(".");
     let pads = spec.build(dot, GripperModel::Pads).expect("pads");
-    let art = spec.build(dot, GripperModel::Articulated).expect("articulated");
+    let art = spec
+        .build(dot, GripperModel::Articulated)
+        .expect("articulated");
     let lk = art.linkage.clone().expect("a linkage");
     let act = lk
         .joints
@@ -46,9 +53,17 @@ fn main() {
     let rate = lk.opening_rate(0.0) / 2.0 / (lk.joints[act].limits[1] - lk.joints[act].limits[0]);
     // Where the URDF's base origin sits in our palm frame: the palm-from-base transform of
     // the linkage applied to the base origin (the first joint's frame minus its offset).
-    let j0 = lk.joints.iter().find(|j| j.parent.is_none()).expect("a joint on the palm");
+    let j0 = lk
+        .joints
+        .iter()
+        .find(|j| j.parent.is_none())
+        .expect("a joint on the palm");
     let urdf_robot = urdf_rs::read_file(&urdf).expect("urdf");
-    let j0_urdf = urdf_robot.joints.iter().find(|j| j.name == j0.name).expect("joint");
+    let j0_urdf = urdf_robot
+        .joints
+        .iter()
+        .find(|j| j.name == j0.name)
+        .expect("joint");
     let origin = grasp_trials::linkage::Tf::from_pose(&j0_urdf.origin);
     let palm_from_base = j0.parent_from_joint.then(origin.inverse());
     let base_in_palm = palm_from_base.t;
@@ -58,6 +73,7 @@ fn main() {
     let tube = Arc::new(tube_model("tube_ref", &TubeDims::default()));
     let sampling = Sampling {
         trials_per_scene: per,
+        sampler,
         ..Sampling::default()
     };
     let exact = Protocol::default().exact();
@@ -84,9 +100,10 @@ fn main() {
                 }
                 let s_open = lk.s_for_opening(a.command.opening_m);
                 let theta = lk.joint_values(s_open)[act];
+                let tip = art.geometry.tip_offset_m + lk.pad_drop_at_m(s_open);
                 write!(
                     j,
-                    "{{\"x\": {}, \"y\": {}, \"yaw\": {}, \"w\": {}, \"theta\": {theta}, \"pads_success\": {}, \"pads_lift\": {}, \"articulated_success\": {}, \"articulated_lift\": {}}}",
+                    "{{\"x\": {}, \"y\": {}, \"yaw\": {}, \"w\": {}, \"theta\": {theta}, \"tip_offset_m\": {tip}, \"pads_success\": {}, \"pads_lift\": {}, \"articulated_success\": {}, \"articulated_lift\": {}}}",
                     a.command.x_m,
                     a.command.y_m,
                     a.command.yaw_rad,
@@ -120,7 +137,10 @@ fn main() {
         drive.friction,
         lk.joints[act].limits[1],
     );
-    std::fs::write(&out, format!("{header}, \"scenes\": [\n{}\n]}}\n", rows.join(",\n")))
-        .expect("write");
+    std::fs::write(
+        &out,
+        format!("{header}, \"scenes\": [\n{}\n]}}\n", rows.join(",\n")),
+    )
+    .expect("write");
     eprintln!("wrote {n} scenes to {out}");
 }

@@ -53,7 +53,6 @@ fn main() {
             distance_m: 0.22,
             tilt_deg: 70.0,
             size_px: [640, 480],
-            ..serde_json::from_str("{}").unwrap()
         };
         let (o, files) = record_trial(&s, &tw, &cmd, &Protocol::default(), &rs, &dir).unwrap();
         println!("{}: {o:?} ({} frames)", model.as_str(), files.len());

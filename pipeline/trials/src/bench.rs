@@ -122,7 +122,8 @@ impl BenchSetup {
             },
         )
         .map_err(|e| err(e.to_string()))?;
-        let urdf = GripperSpec::Urdf(data_dir.join("gripper/pick-place-robot/urdf/robotiq_2f_85.urdf"));
+        let urdf =
+            GripperSpec::Urdf(data_dir.join("gripper/pick-place-robot/urdf/robotiq_2f_85.urdf"));
         let (gripper_built, name) = match gripper {
             BenchGripper::Box => (
                 GripperGeometry::reference().into(),

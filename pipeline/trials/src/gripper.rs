@@ -17,13 +17,13 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
+use rapier3d::math::Pose;
 use rapier3d::prelude::{
     ActiveCollisionTypes, CoefficientCombineRule, ColliderBuilder, ColliderHandle,
     GenericJointBuilder, Group, ImpulseJointHandle, InteractionGroups, InteractionTestMode,
     JointAxesMask, JointAxis, MassProperties, MotorModel, PhysicsWorld, RigidBodyBuilder,
     RigidBodyHandle,
 };
-use rapier3d::math::Pose;
 use serde::{Deserialize, Serialize};
 
 use grasp_sim::math::{Quat, Vec3};
@@ -43,8 +43,6 @@ pub enum GripperError {
     },
     #[error("the URDF {path} is not a parallel-jaw gripper this crate can map: {message}")]
     Unsupported { path: PathBuf, message: String },
-    #[error("gripper_model: articulated needs the gripper as a URDF (`gripper: {{urdf: …}}`)")]
-    NeedsUrdf,
 }
 
 /// The two-pad model's dimensions, metres. Frame: the palm's centre, fingers hanging along
@@ -409,18 +407,27 @@ impl Default for GripperDrive {
 }
 
 /// Which physics model of the gripper a stage simulates.
+///
+/// The default is decided by measurement against PyBullet driving the same URDF with gear
+/// constraints (`benches/replay_pybullet_robotiq.py`), on the reference scene (plane, the
+/// reference tube) and the same commands: of 2,048 random trials PyBullet's 2F-85 lifts the
+/// tube in 10.6 %, the articulated model in 14.7 % and the pads in 19.9 %; the articulated
+/// model agrees with PyBullet's outcome on 93.1 % of the trials (and finds 188 of its 217
+/// successes), the pads on 83.3 % (141 of 217). On 256 antipodal proposals all three lift
+/// 93–98 % and agree on 93–94 %.
 #[derive(
     Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema,
 )]
 #[serde(rename_all = "snake_case")]
 pub enum GripperModel {
     /// Two box pads on prismatic joints, with the URDF's dimensions mapped to them (see
-    /// [`GripperGeometry::from_urdf`]): the model every earlier table was labelled with.
-    #[default]
+    /// [`GripperGeometry::from_urdf`]): level pads as wide as the finger's widest part, so
+    /// more grasps hold than on the real fingers.
     Pads,
-    /// The URDF's own links, joints and collision meshes (convex parts), the loops closed by
-    /// pins and the coupled sides by a gear (see [`crate::linkage`]). Needs
-    /// `gripper: {urdf: …}`.
+    /// The URDF's own links, joints and collision meshes (a hull per mesh), the loops closed
+    /// by pins and the coupled sides by a gear (see [`crate::linkage`]). A gripper given by
+    /// its dimensions (`reference`, `custom`) has no linkage: it is its two pads either way.
+    #[default]
     Articulated,
 }
 
@@ -475,7 +482,8 @@ impl GripperSpec {
             GripperModel::Pads => Ok(geometry.into()),
             GripperModel::Articulated => {
                 let GripperSpec::Urdf(p) = self else {
-                    return Err(GripperError::NeedsUrdf);
+                    // Dimensions only: the two pads are the gripper.
+                    return Ok(geometry.into());
                 };
                 let lk = Linkage::from_urdf(&base_dir.join(p))?;
                 // The trial's heights and openings come from the same description.
@@ -572,7 +580,14 @@ impl GripperBodies {
         opening_m: f32,
     ) -> GripperBodies {
         match &gripper.linkage {
-            None => Self::add_pads(world, gripper.geometry, drive, position_m, yaw_rad, opening_m),
+            None => Self::add_pads(
+                world,
+                gripper.geometry,
+                drive,
+                position_m,
+                yaw_rad,
+                opening_m,
+            ),
             Some(lk) => Self::add_linkage(
                 world,
                 gripper.geometry,
@@ -749,10 +764,12 @@ impl GripperBodies {
             // A pin: the anchors coincide across the axis; along it the tree's joints hold.
             let align = |axis: grasp_sim::math::DVec3, at: grasp_sim::math::DVec3| {
                 Tf {
-                    r: grasp_sim::math::DMat3::from_quat(grasp_sim::math::DQuat::from_rotation_arc(
-                        grasp_sim::math::DVec3::X,
-                        axis.normalize(),
-                    )),
+                    r: grasp_sim::math::DMat3::from_quat(
+                        grasp_sim::math::DQuat::from_rotation_arc(
+                            grasp_sim::math::DVec3::X,
+                            axis.normalize(),
+                        ),
+                    ),
                     t: at,
                 }
                 .to_pose()
@@ -823,13 +840,28 @@ impl GripperBodies {
         }
     }
 
-    /// The most the fingertips can move down (away from the palm) as the fingers close from
-    /// any opening, metres: 0 for the pads (they slide level), the linkage's arc for the
-    /// articulated model.
-    pub fn close_drop_m(&self) -> f32 {
+    /// Palm origin to the fingertips along −z with the fingers at `opening_m`, metres: the
+    /// geometry's `tip_offset_m` for the level pads; for the articulated model that plus how
+    /// far its pads have swung down from fully open (about 10 mm at a 30 mm opening on the
+    /// 2F-85), so that a trial's heights are the fingertips' as they are.
+    pub fn tip_offset_at_m(&self, opening_m: f64) -> f64 {
+        match &self.model {
+            Drive::Pads { .. } => self.geometry.tip_offset_m,
+            Drive::Linkage { linkage, .. } => {
+                self.geometry.tip_offset_m + linkage.pad_drop_at_m(linkage.s_for_opening(opening_m))
+            }
+        }
+    }
+
+    /// The most the fingertips still move down (away from the palm) as the fingers close from
+    /// `opening_m`, metres: 0 for the pads (they slide level), the rest of the linkage's arc
+    /// for the articulated model.
+    pub fn close_drop_m(&self, opening_m: f64) -> f32 {
         match &self.model {
             Drive::Pads { .. } => 0.0,
-            Drive::Linkage { linkage, .. } => linkage.max_pad_drop_m() as f32,
+            Drive::Linkage { linkage, .. } => {
+                linkage.further_drop_m(linkage.s_for_opening(opening_m)) as f32
+            }
         }
     }
 
@@ -844,6 +876,8 @@ impl GripperBodies {
     /// blocked side holds the other back as a gear does (rapier has no joint-to-joint
     /// constraint; the coupling acts through the two motors, a step behind).
     pub fn drive_fingers(&self, world: &mut PhysicsWorld, target_q: f32) {
+        // Share of a geared joint's mismatch each of its two motors corrects per step.
+        const COUPLING: f32 = 0.25;
         let dt = world.integration_parameters.dt;
         let d = self.drive;
         match &self.model {
@@ -866,12 +900,15 @@ impl GripperBodies {
                 frames,
             } => {
                 let palm = *world.bodies[self.palm].position();
-                let pose = |b: Option<usize>| b.map_or(palm, |b| *world.bodies[bodies[b]].position());
+                let pose =
+                    |b: Option<usize>| b.map_or(palm, |b| *world.bodies[bodies[b]].position());
                 let q: Vec<f32> = linkage
                     .joints
                     .iter()
                     .zip(frames)
-                    .map(|(j, f)| joint_coordinate(&pose(j.parent), &pose(Some(j.child)), f, j.kind))
+                    .map(|(j, f)| {
+                        joint_coordinate(&pose(j.parent), &pose(Some(j.child)), f, j.kind)
+                    })
                     .collect();
                 // Actuation now and its target.
                 let s_of = |k: usize| {
@@ -888,7 +925,6 @@ impl GripperBodies {
                 let mut slow = vec![0.0f32; q.len()];
                 let mut speed = vec![0.0f32; q.len()];
                 let mut torque = vec![0.0f32; q.len()];
-                const COUPLING: f32 = 0.25;
                 for &k in &act {
                     let j = &linkage.joints[k];
                     let range = j.limits[1] - j.limits[0];
@@ -921,7 +957,12 @@ impl GripperBodies {
                         JointKind::Revolute => JointAxis::AngX,
                         JointKind::Prismatic => JointAxis::LinX,
                     };
-                    let v = speed[k] + if j.role == JointRole::Actuated { slow[k] } else { 0.0 };
+                    let v = speed[k]
+                        + if j.role == JointRole::Actuated {
+                            slow[k]
+                        } else {
+                            0.0
+                        };
                     if let Some(h) = world.impulse_joints.get_mut(joints[k], false) {
                         h.data.set_motor_velocity(axis, v, 1.0e3);
                         h.data.set_motor_max_force(axis, torque[k]);

@@ -261,16 +261,20 @@ fn link_meshes(path: &Path, l: &urdf_rs::Link) -> Result<Meshes, GripperError> {
                     for j in 0..12 {
                         let ph = f64::from(j) * std::f64::consts::TAU / 12.0;
                         pts.push(
-                            *radius * DVec3::new(th.sin() * ph.cos(), th.sin() * ph.sin(), th.cos()),
+                            *radius
+                                * DVec3::new(th.sin() * ph.cos(), th.sin() * ph.sin(), th.cos()),
                         );
                     }
                 }
                 (pts, Vec::new())
             }
-            _ => {
+            urdf_rs::Geometry::Capsule { .. } => {
                 return Err(unsupported(
                     path,
-                    format!("link `{}`: a collision geometry other than mesh, box, cylinder or sphere", l.name),
+                    format!(
+                        "link `{}`: a collision geometry other than mesh, box, cylinder or sphere",
+                        l.name
+                    ),
                 ));
             }
         };
@@ -391,7 +395,10 @@ impl Linkage {
                     _ => {
                         return Err(unsupported(
                             path,
-                            format!("joint `{}`: only fixed, revolute, continuous and prismatic joints", j.name),
+                            format!(
+                                "joint `{}`: only fixed, revolute, continuous and prismatic joints",
+                                j.name
+                            ),
                         ));
                     }
                 }
@@ -437,12 +444,19 @@ impl Linkage {
         let moving: Vec<DVec3> = body_meshes
             .iter()
             .zip(&zero)
-            .flat_map(|(m, tf)| m.iter().flat_map(move |(p, _)| p.iter().map(move |v| tf.apply(*v))))
+            .flat_map(|(m, tf)| {
+                m.iter()
+                    .flat_map(move |(p, _)| p.iter().map(move |v| tf.apply(*v)))
+            })
             .collect();
         if moving.is_empty() {
             return Err(unsupported(path, "the fingers have no collision geometry"));
         }
-        let (lo, hi) = bounds(if base_pts.is_empty() { &moving } else { &base_pts });
+        let (lo, hi) = bounds(if base_pts.is_empty() {
+            &moving
+        } else {
+            &base_pts
+        });
         let centre = if base_pts.is_empty() {
             DVec3::ZERO
         } else {
@@ -462,14 +476,17 @@ impl Linkage {
         // Resolve the mimic rules to actuated joints.
         let resolve = |k: usize| -> Result<(usize, f64, f64), GripperError> {
             let (mut cur, mut m, mut o) = (k, 1.0, 0.0);
-            for _ in 0..tree.len() + 1 {
+            for _ in 0..=tree.len() {
                 match &tree[cur].0.mimic {
                     None => return Ok((cur, m, o)),
                     Some(mm) => {
                         let next = *joints_by_name.get(mm.joint.as_str()).ok_or_else(|| {
                             unsupported(
                                 path,
-                                format!("joint `{}` mimics `{}`, not a movable joint", tree[cur].0.name, mm.joint),
+                                format!(
+                                    "joint `{}` mimics `{}`, not a movable joint",
+                                    tree[cur].0.name, mm.joint
+                                ),
                             )
                         })?;
                         let (a, b) = (mm.multiplier.unwrap_or(1.0), mm.offset.unwrap_or(0.0));
@@ -500,10 +517,13 @@ impl Linkage {
             };
             let limits = [j.limit.lower, j.limit.upper];
             let role = if source == k {
-                if !(limits[1] > limits[0]) {
+                if limits[1].partial_cmp(&limits[0]) != Some(std::cmp::Ordering::Greater) {
                     return Err(unsupported(
                         path,
-                        format!("actuated joint `{}` has no range (lower {} upper {})", j.name, limits[0], limits[1]),
+                        format!(
+                            "actuated joint `{}` has no range (lower {} upper {})",
+                            j.name, limits[0], limits[1]
+                        ),
                     ));
                 }
                 JointRole::Actuated
@@ -531,7 +551,7 @@ impl Linkage {
                 .map(|(n, tf)| (*tf, &link_by_name[n.as_str()].inertial))
                 .collect();
             let (mass_kg, com_m, inertia_kgm2) = combine_inertials(&items);
-            if !(mass_kg > 0.0) {
+            if mass_kg.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
                 return Err(unsupported(
                     path,
                     format!("link `{}` has no mass", links[0].0),
@@ -632,7 +652,11 @@ impl Linkage {
             .position(|w| (w[0] - o) * (w[1] - o) <= 0.0)
             .unwrap_or(TABLE - 2);
         let (a, b) = (t[k], t[k + 1]);
-        let f = if (b - a).abs() > 1e-15 { (o - a) / (b - a) } else { 0.0 };
+        let f = if (b - a).abs() > 1e-15 {
+            (o - a) / (b - a)
+        } else {
+            0.0
+        };
         (k as f64 + f) / (TABLE - 1) as f64
     }
 
@@ -641,6 +665,27 @@ impl Linkage {
         let h = 1.0 / (TABLE - 1) as f64;
         let (a, b) = ((s - h).max(0.0), (s + h).min(1.0));
         ((self.opening_m(b) - self.opening_m(a)) / (b - a)).abs()
+    }
+
+    /// How far the pads sit below (palm −z) where they sit fully open, at actuation `s`, m
+    /// (the mean of the two sides).
+    pub fn pad_drop_at_m(&self, s: f64) -> f64 {
+        let (a, b) = (self.pad_points(0.0), self.pad_points(s));
+        f64::midpoint(a[0].z - b[0].z, a[1].z - b[1].z)
+    }
+
+    /// The most the pads still move down (palm −z) below where they are at actuation `s` as
+    /// the fingers close from there, m.
+    pub fn further_drop_m(&self, s: f64) -> f64 {
+        let start = self.pad_drop_at_m(s);
+        let (lo, hi, n) = if self.opening_m(1.0) < self.opening_m(0.0) {
+            (s, 1.0, 64)
+        } else {
+            (0.0, s, 64)
+        };
+        (0..=n)
+            .map(|i| self.pad_drop_at_m(lo + (hi - lo) * f64::from(i) / f64::from(n)) - start)
+            .fold(0.0, f64::max)
     }
 
     /// The most a pad moves down (palm −z) between any two actuations, m: how much lower the
@@ -709,7 +754,10 @@ impl Linkage {
 
     fn close_loops(&mut self, path: &Path) -> Result<(), GripperError> {
         let rest = self.body_poses(0.0);
-        let samples: Vec<Vec<Tf>> = [0.3, 0.6, 0.9].iter().map(|s| self.body_poses(*s)).collect();
+        let samples: Vec<Vec<Tf>> = [0.3, 0.6, 0.9]
+            .iter()
+            .map(|s| self.body_poses(*s))
+            .collect();
         let n = self.bodies.len();
         for a in 0..n {
             for b in a + 1..n {
@@ -836,7 +884,10 @@ impl Linkage {
             }
         }
         let [Some((l, tl)), Some((r, tr))] = best else {
-            return Err(unsupported(path, "no finger on each side of the closing axis"));
+            return Err(unsupported(
+                path,
+                "no finger on each side of the closing axis",
+            ));
         };
         let tip = tl.min(tr);
         for (side, (k, _)) in [(0usize, (l, tl)), (1, (r, tr))] {
@@ -881,7 +932,11 @@ mod tests {
         assert_eq!(lk.joints.len(), 6);
         assert_eq!(lk.bodies.len(), 6);
         assert_eq!(lk.closures.len(), 2, "{:?}", lk.closures);
-        let roles: Vec<_> = lk.joints.iter().map(|j| (j.name.as_str(), j.role)).collect();
+        let roles: Vec<_> = lk
+            .joints
+            .iter()
+            .map(|j| (j.name.as_str(), j.role))
+            .collect();
         let count = |r: JointRole| roles.iter().filter(|(_, x)| *x == r).count();
         assert_eq!(count(JointRole::Actuated), 1, "{roles:?}");
         assert_eq!(count(JointRole::Servo), 1, "{roles:?}");
@@ -936,6 +991,9 @@ mod tests {
         let lk = Linkage::from_urdf(&p).unwrap();
         assert!(lk.closures.is_empty());
         let (open, shut) = lk.opening_range_m();
-        assert!((open - 0.085).abs() < 1e-9 && shut.abs() < 1e-9, "{open} {shut}");
+        assert!(
+            (open - 0.085).abs() < 1e-9 && shut.abs() < 1e-9,
+            "{open} {shut}"
+        );
     }
 }

@@ -81,9 +81,9 @@ pub struct LabelParams {
     /// Robotiq 2F-85) or `{custom: {…}}`.
     #[serde(default)]
     pub gripper: GripperSpec,
-    /// How the gripper is simulated: `pads` (default: two box pads with the gripper's
-    /// dimensions) or `articulated` (the URDF's own links, joints and collision meshes;
-    /// needs `gripper: {urdf: …}`).
+    /// How the gripper is simulated: `articulated` (default: a URDF's own links, joints and
+    /// collision meshes; a gripper given by dimensions is its two pads) or `pads` (two box
+    /// pads with the URDF's dimensions mapped, the model of tables labelled before it).
     #[serde(default)]
     pub gripper_model: GripperModel,
     /// Pad friction and finger motor limits (defaults: the reference's).
@@ -176,7 +176,7 @@ impl StageKind for LabelStage {
     const KIND: &'static str = "label";
     /// 2: `grasps.trial.simulated_to`. 3: trials start with the settled objects asleep;
     /// rolling friction for every contact pair.
-    const VERSION: u32 = 3;
+    const VERSION: u32 = 4;
     /// Grasps only: the scenes are the `simulate` stage's, read from it (no stage republishes
     /// another's table).
     const WRITES: &'static [grasp_engine::Output] =
@@ -205,9 +205,6 @@ impl StageKind for LabelStage {
         if let GripperSpec::Custom(g) = &p.gripper {
             g.validate()?;
         }
-        if p.gripper_model == GripperModel::Articulated && !matches!(p.gripper, GripperSpec::Urdf(_)) {
-            return Err(crate::gripper::GripperError::NeedsUrdf.to_string());
-        }
         if p.manual.as_ref().is_some_and(Vec::is_empty) {
             return Err("manual: an empty list; leave it out for random trials".into());
         }
@@ -222,7 +219,10 @@ impl StageKind for LabelStage {
     }
 
     fn run(&self, p: &LabelParams, ctx: &StageContext) -> Result<(), StageError> {
-        let gripper = p.gripper.build(&ctx.base_dir, p.gripper_model).map_err(boxed)?;
+        let gripper = p
+            .gripper
+            .build(&ctx.base_dir, p.gripper_model)
+            .map_err(boxed)?;
         let geometry = gripper.geometry;
         let (cat, sim, present) = catalog(ctx)?;
         let indices: Vec<u64> = (0..cat.len())
@@ -391,7 +391,7 @@ pub struct ExecuteParams {
     /// Gripper (default `reference`).
     #[serde(default)]
     pub gripper: GripperSpec,
-    /// `pads` (default) or `articulated`, as for `label`.
+    /// `articulated` (default) or `pads`, as for `label`.
     #[serde(default)]
     pub gripper_model: GripperModel,
     #[serde(default)]
@@ -450,7 +450,7 @@ impl StageKind for ExecuteStage {
     type Params = ExecuteParams;
     const KIND: &'static str = "execute";
     /// 2: `executions.simulated_to`. 3: as `label`'s 3.
-    const VERSION: u32 = 3;
+    const VERSION: u32 = 4;
     const WRITES: &'static [grasp_engine::Output] =
         &[grasp_engine::Output::Table(crate::execute::EXECUTIONS)];
 
@@ -479,9 +479,6 @@ impl StageKind for ExecuteStage {
         if let GripperSpec::Custom(g) = &p.gripper {
             g.validate()?;
         }
-        if p.gripper_model == GripperModel::Articulated && !matches!(p.gripper, GripperSpec::Urdf(_)) {
-            return Err(crate::gripper::GripperError::NeedsUrdf.to_string());
-        }
         Ok(())
     }
 
@@ -493,7 +490,10 @@ impl StageKind for ExecuteStage {
     }
 
     fn run(&self, p: &ExecuteParams, ctx: &StageContext) -> Result<(), StageError> {
-        let gripper = p.gripper.build(&ctx.base_dir, p.gripper_model).map_err(boxed)?;
+        let gripper = p
+            .gripper
+            .build(&ctx.base_dir, p.gripper_model)
+            .map_err(boxed)?;
         let (cat, _, _) = catalog(ctx)?;
         let mut preds: Vec<PredictionRecord> = Vec::new();
         for dir in ctx.input_tables(Table::Predictions) {

@@ -37,6 +37,15 @@ pub struct Protocol {
     /// `Z_LIMIT_TIP`).
     #[serde(default = "d_zlimit")]
     pub z_limit_tip_m: f64,
+    /// Which fingertips `z_limit_tip_m` holds for: `open` (default, the reference's: the
+    /// fingertips as they are during the descent) or `closing` (the lowest the fingertips
+    /// reach as the fingers close: the descent stops that much higher). The same for level
+    /// pads; for the articulated 2F-85, whose pads swing about 11 mm down as they close, `open`
+    /// drives the closing fingertips into the ground under any grasp that descends to the limit
+    /// (PyBullet's 2F-85 does the same under the reference's protocol), and `closing` is how a
+    /// controller that knows its gripper's kinematics would set the limit.
+    #[serde(default)]
+    pub z_limit_tips: ZLimitTips,
     /// Steps closing the fingers (default 120, `CLOSE_STEPS`).
     #[serde(default = "d_close")]
     pub close_steps: u32,
@@ -62,9 +71,12 @@ pub struct Protocol {
     #[serde(default = "d_tol")]
     pub contact_tolerance_m: f64,
     /// How the world's `solver_iterations` (50, the reference's) run during a trial: `pgs`
-    /// (default) as Bullet runs them with `numSubSteps = 0`, all as Gauss–Seidel iterations
-    /// of one step (rapier: 1 substep × N internal PGS iterations); `substeps` as the settle
-    /// runs them (N rapier TGS substeps, each one PGS iteration).
+    /// as Bullet runs them with `numSubSteps = 0`, all as Gauss–Seidel iterations of one step
+    /// (rapier: 1 substep × N internal PGS iterations); `substeps` as the settle runs them (N
+    /// rapier TGS substeps, each one PGS iteration); `auto` (default) `pgs` for the pads and
+    /// `substeps` for the articulated gripper, whose 7 g inner fingers, driven through a
+    /// chain of joints and pins, pass through a lying tube under one step's Gauss–Seidel
+    /// sweeps (the joint impulses do not converge) and hold it with substeps.
     #[serde(default)]
     pub solver_mode: SolverMode,
     /// Natural frequency of contact constraints during trials, Hz (default 240; rapier's
@@ -124,6 +136,17 @@ pub struct Protocol {
     pub settled_objects_asleep: bool,
 }
 
+/// See [`Protocol::z_limit_tips`].
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema,
+)]
+#[serde(rename_all = "snake_case")]
+pub enum ZLimitTips {
+    #[default]
+    Open,
+    Closing,
+}
+
 /// See [`Protocol::solver_mode`].
 #[derive(
     Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema,
@@ -131,6 +154,7 @@ pub struct Protocol {
 #[serde(rename_all = "snake_case")]
 pub enum SolverMode {
     #[default]
+    Auto,
     Pgs,
     Substeps,
 }
@@ -372,8 +396,13 @@ impl TrialWorld {
         let pr = if hook.is_some() { &full } else { protocol };
         let n = world.spec.solver_iterations as usize;
         let ip = &mut world.physics.integration_parameters;
-        match pr.solver_mode {
-            SolverMode::Pgs => {
+        let mode = match (pr.solver_mode, g.model()) {
+            (SolverMode::Auto, crate::gripper::GripperModel::Articulated) => SolverMode::Substeps,
+            (SolverMode::Auto, crate::gripper::GripperModel::Pads) => SolverMode::Pgs,
+            (m, _) => m,
+        };
+        match mode {
+            SolverMode::Auto | SolverMode::Pgs => {
                 ip.num_solver_iterations = 1;
                 ip.num_internal_pgs_iterations = n;
             }
@@ -387,13 +416,19 @@ impl TrialWorld {
         }
         let dt = world.physics.integration_parameters.dt;
         let ground = world.scene.terrain.height_at(cmd.x_m, cmd.y_m);
-        let tip = g.geometry.tip_offset_m;
-        // How far below the open pose's fingertips the closing fingers can still reach (the
-        // 2F-85's pads swing down about 11 mm as they close; 0 for the pads model): the
-        // decided-outcome tests below measure "below the fingertips" from there.
-        let drop = f64::from(g.close_drop_m());
         let yaw = cmd.yaw_rad as f32;
         let w = cmd.opening_m.clamp(0.0, g.geometry.max_opening_m) as f32;
+        // The fingertips at this opening (the articulated 2F-85's sit lower the less it opens).
+        let tip = g.tip_offset_at_m(f64::from(w));
+        // How far below the fingertips at this opening the closing fingers can still reach
+        // (the 2F-85's pads swing down up to 11 mm as they close; 0 for the pads model): the
+        // decided-outcome tests below measure "below the fingertips" from there.
+        let drop = f64::from(g.close_drop_m(f64::from(w)));
+        // What the z-limit holds for (see [`Protocol::z_limit_tips`]).
+        let reach = match pr.z_limit_tips {
+            ZLimitTips::Open => 0.0,
+            ZLimitTips::Closing => drop,
+        };
         let mut zb = ground + pr.approach_tip_height_m + tip;
         let at = |z: f64| Vec3::new(cmd.x_m as f32, cmd.y_m as f32, z as f32);
         g.teleport(&mut world.physics, at(zb), yaw, w);
@@ -415,7 +450,19 @@ impl TrialWorld {
         let mut descend_steps = 0;
         let mut pre_left = pr.pre_steps;
         if let Some(margin) = pr.free_air_margin_m {
-            let skip = free_air_steps(&world, g, pr, dz, max_desc, margin, f64::from(dt));
+            // The descent's last step: at the z-limit or the most steps, whichever comes first.
+            let to_limit = ((pr.approach_tip_height_m - pr.z_limit_tip_m - reach) / dz)
+                .ceil()
+                .max(1.0) as u32;
+            let skip = free_air_steps(
+                &world,
+                g,
+                pr,
+                dz,
+                max_desc.min(to_limit),
+                margin,
+                f64::from(dt),
+            );
             if let Some(n) = skip {
                 // The state the reference's motion reaches after the pre-steps and `n`
                 // descent steps: the palm `n·dz` lower, the fingers at the opening moving
@@ -447,7 +494,7 @@ impl TrialWorld {
             if g.any_contact(&world.physics, tol) {
                 break;
             }
-            if zb - tip - ground <= pr.z_limit_tip_m {
+            if zb - tip - reach - ground <= pr.z_limit_tip_m {
                 break;
             }
         }
@@ -481,8 +528,8 @@ impl TrialWorld {
             // Shut on nothing with the object at rest (two steps running): the palm holds
             // still and the shut pads stay shut, so the rest of the close changes nothing.
             if pr.skip_lift_when_empty && k + 1 < pr.close_steps {
-                let resting = g.opening_m(&world.physics) < shut
-                    && reach_of(&world, self.object, gravity).1;
+                let resting =
+                    g.opening_m(&world.physics) < shut && reach_of(&world, self.object, gravity).1;
                 let settled = resting && rested;
                 rested = resting;
                 if settled && shut_empty(&world) {

@@ -69,7 +69,11 @@ fn closing_on_nothing_the_pins_hold_the_sides_stay_geared_and_the_pads_follow_th
     assert!(*shut < gb.shut_opening_m() + 1e-3, "{openings:?}");
     let half = openings.iter().position(|o| *o < open / 2.0).unwrap();
     // 42 mm of travel per pad at 0.1 m/s is 0.21 s (50 steps) to half closed.
-    assert!((40..=75).contains(&(half - 20)), "half closed after {} steps", half - 20);
+    assert!(
+        (40..=75).contains(&(half - 20)),
+        "half closed after {} steps",
+        half - 20
+    );
 }
 
 #[test]
@@ -101,15 +105,23 @@ fn the_articulated_2f85_lifts_the_tube_across_its_middle_and_fails_along_it() {
 #[test]
 fn both_models_read_the_same_opening_and_reach_from_the_urdf() {
     let Some(g) = robotiq() else { return };
-    let p = grasp_io::sample_data::find("gripper/pick-place-robot/urdf/robotiq_2f_85.urdf").unwrap();
+    let p =
+        grasp_io::sample_data::find("gripper/pick-place-robot/urdf/robotiq_2f_85.urdf").unwrap();
     let mapped = grasp_trials::gripper::GripperGeometry::from_urdf(&p).unwrap();
     let lk = g.linkage.unwrap();
     let (open, shut) = lk.opening_range_m();
-    assert!((open - mapped.max_opening_m).abs() < 1e-9, "{open} vs {mapped:?}");
+    assert!(
+        (open - mapped.max_opening_m).abs() < 1e-9,
+        "{open} vs {mapped:?}"
+    );
     assert!((0.0..0.002).contains(&shut), "{shut}");
     // The pads' mid-height, open, is the mapped pads' (the tip offset less half a pad).
     let z = lk.pad_points(0.0)[0].z;
-    assert!((z - mapped.pad_centre_z_m()).abs() < 1e-9, "{z} vs {}", mapped.pad_centre_z_m());
+    assert!(
+        (z - mapped.pad_centre_z_m()).abs() < 1e-9,
+        "{z} vs {}",
+        mapped.pad_centre_z_m()
+    );
     // One hull per collision mesh: 2 for each outer knuckle with its finger, 1 per other link.
     let parts: Vec<usize> = lk.bodies.iter().map(|b| b.parts.len()).collect();
     assert_eq!(parts.iter().sum::<usize>(), 8, "{parts:?}");
@@ -144,4 +156,3 @@ fn the_shortcuts_keep_the_articulated_outcomes_on_the_realistic_scenes() {
         assert!(row(name).agree >= 46, "{:?}", row(name));
     }
 }
-

@@ -253,7 +253,11 @@ fn the_shortcuts_keep_the_outcomes_on_the_realistic_scenes() {
     let Some(data) = grasp_io::sample_data::root_with("terrain/mars_hirise") else {
         return;
     };
-    let setup = grasp_trials::bench::BenchSetup::realistic(&data, grasp_trials::bench::BenchGripper::RobotiqPads).unwrap();
+    let setup = grasp_trials::bench::BenchSetup::realistic(
+        &data,
+        grasp_trials::bench::BenchGripper::RobotiqPads,
+    )
+    .unwrap();
     let rows = grasp_trials::bench::bench_shortcuts(&setup, 3, 8, &Protocol::default()).unwrap();
     let row = |name: &str| {
         rows.iter()

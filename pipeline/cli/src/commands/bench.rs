@@ -151,9 +151,9 @@ fn trials_setup(scene: &str, gripper: &str) -> Result<grasp_trials::bench::Bench
         "robotiq" => BenchGripper::RobotiqPads,
         "robotiq-articulated" => BenchGripper::RobotiqArticulated,
         "box" => BenchGripper::Box,
-        other => anyhow::bail!(
-            "unknown bench gripper `{other}` (robotiq, robotiq-articulated, box)"
-        ),
+        other => {
+            anyhow::bail!("unknown bench gripper `{other}` (robotiq, robotiq-articulated, box)")
+        }
     };
     Ok(match scene {
         "reference" => BenchSetup::reference(),
@@ -376,12 +376,18 @@ pub fn bench(args: &BenchArgs) -> Result<()> {
             let art = BenchSetup::realistic(&data, BenchGripper::RobotiqArticulated)?;
             let rows = grasp_trials::bench::bench_models(
                 &pads,
-                &[("pads", pads.gripper.clone()), ("articulated", art.gripper.clone())],
+                &[
+                    ("pads", pads.gripper.clone()),
+                    ("articulated", art.gripper.clone()),
+                ],
                 *scenes,
                 *trials_per_scene,
                 &grasp_trials::trial::Protocol::default(),
             )?;
-            writeln!(out, "scene: realistic (DEM, 6 rocks, tube + banana), the 2F-85")?;
+            writeln!(
+                out,
+                "scene: realistic (DEM, 6 rocks, tube + banana), the 2F-85"
+            )?;
             writeln!(
                 out,
                 "{:<34} {:>7} {:>16} {:>16} {:>10} {:>9} {:>11}",
