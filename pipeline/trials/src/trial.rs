@@ -94,7 +94,9 @@ pub struct Protocol {
     /// z-limit) still decide where it stops. The skipped steps count in `steps` and
     /// `descend_steps` as if taken. Honest only if the scene is at rest, so the
     /// fast-forward is used only when every object's speed over the skipped time would move
-    /// it less than 0.5 mm (the settled snapshot; otherwise every step is simulated).
+    /// it less than 0.5 mm (the settled snapshot; otherwise every step is simulated). Used
+    /// with the pads only: with the articulated gripper it flipped about twice as many
+    /// outcomes as the noise-floor controls of `grasp bench shortcuts`.
     #[serde(default = "d_free_air")]
     pub free_air_margin_m: Option<f64>,
     /// End the trial after the close when it closed on nothing (default true): both fingers
@@ -449,7 +451,14 @@ impl TrialWorld {
         let max_desc = pr.descend_max_steps(f64::from(dt));
         let mut descend_steps = 0;
         let mut pre_left = pr.pre_steps;
-        if let Some(margin) = pr.free_air_margin_m {
+        // Not with the articulated gripper: it flipped 15 of 512 outcomes on the realistic
+        // scenes against 6 to 9 for the controls (`grasp bench shortcuts --gripper
+        // robotiq-articulated`), with or without its pre-steps simulated first.
+        let free_air = match g.model() {
+            crate::gripper::GripperModel::Pads => pr.free_air_margin_m,
+            crate::gripper::GripperModel::Articulated => None,
+        };
+        if let Some(margin) = free_air {
             // The descent's last step: at the z-limit or the most steps, whichever comes first.
             let to_limit = ((pr.approach_tip_height_m - pr.z_limit_tip_m - reach) / dz)
                 .ceil()
