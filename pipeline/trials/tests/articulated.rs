@@ -130,9 +130,9 @@ fn both_models_read_the_same_opening_and_reach_from_the_urdf() {
 /// The shortcuts with the articulated 2F-85 on the scenes users label (the `HiRISE` DEM, 6
 /// rocks, the tube and the YCB banana), against every step simulated: the decided-outcome
 /// shortcuts change no outcome (they measure "below the fingertips" from the lowest the
-/// closing fingers reach); the free-air fast-forward at most one in 24, as often as a start
-/// 0.1 mm higher changes an outcome (the 1,024-trial figures are `grasp bench shortcuts
-/// --gripper robotiq-articulated`'s).
+/// closing fingers reach), and the free-air fast-forward is not used with this gripper (it
+/// flipped 16 of 512 outcomes against 6 to 9 for the controls, `grasp bench shortcuts
+/// --gripper robotiq-articulated`), so its row equals the exact one.
 #[test]
 fn the_shortcuts_keep_the_articulated_outcomes_on_the_realistic_scenes() {
     use grasp_trials::bench::{BenchGripper, BenchSetup, bench_shortcuts};
