@@ -149,10 +149,16 @@ fn the_shortcuts_keep_the_articulated_outcomes_on_the_realistic_scenes() {
     let exact = row("exact");
     assert_eq!(exact.trials, 48);
     assert!(exact.successes > 0, "no exact success: nothing to compare");
-    for name in ["shut on nothing", "dropped, at rest"] {
+    for name in [
+        "shut on nothing",
+        "dropped, at rest",
+        "free-air fast-forward",
+        "all (the default)",
+    ] {
         assert_eq!(row(name).agree, 48, "{:?}", row(name));
     }
-    for name in ["free-air fast-forward", "all (the default)"] {
-        assert!(row(name).agree >= 46, "{:?}", row(name));
-    }
+    assert!(
+        row("all (the default)").simulated_steps_per_trial < exact.simulated_steps_per_trial,
+        "the shortcuts save nothing"
+    );
 }
