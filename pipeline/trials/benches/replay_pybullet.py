@@ -21,6 +21,34 @@ import tempfile
 import pybullet as p
 
 
+def reset_scene(c, B, tube_obj, sc):
+    """The anchor's world (timestep, solver, gravity, the plane) with the reference tube at the
+    pose our simulator settled it in (`sc["tube_pos"]`, `sc["tube_quat_xyzw"]`); returns the
+    tube's body id. `B` is the anchor module, `c` the physics client."""
+    p.resetSimulation(physicsClientId=c)
+    p.setTimeStep(B.TIMESTEP, physicsClientId=c)
+    p.setPhysicsEngineParameter(numSolverIterations=B.NUM_SOLVER_ITERATIONS,
+                                numSubSteps=B.NUM_SUB_STEPS, physicsClientId=c)
+    p.setGravity(*B.GRAVITY, physicsClientId=c)
+    pc = p.createCollisionShape(p.GEOM_PLANE, planeNormal=[0, 0, 1], physicsClientId=c)
+    plane = p.createMultiBody(0, pc, -1, [0, 0, 0], physicsClientId=c)
+    p.changeDynamics(plane, -1, lateralFriction=B.PLANE_LATERAL_FRICTION, physicsClientId=c)
+    tc = p.createCollisionShape(p.GEOM_MESH, fileName=tube_obj, physicsClientId=c)
+    tube = p.createMultiBody(B.TUBE_MASS, tc, -1, sc["tube_pos"], sc["tube_quat_xyzw"], physicsClientId=c)
+    p.changeDynamics(tube, -1, lateralFriction=B.TUBE_LATERAL_FRICTION,
+                     rollingFriction=B.TUBE_ROLLING_FRICTION, spinningFriction=B.TUBE_SPINNING_FRICTION,
+                     restitution=B.TUBE_RESTITUTION, physicsClientId=c)
+    return tube
+
+
+def tube_mesh(B):
+    """The anchor's 32-segment tube mesh, written to a temporary folder if the anchor has none."""
+    tube_obj = B.TUBE_OBJ if os.path.exists(B.TUBE_OBJ) else os.path.join(tempfile.mkdtemp(), "tube_32.obj")
+    if not os.path.exists(tube_obj):
+        B.write_tube_obj(tube_obj)
+    return tube_obj
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("trials")
@@ -32,28 +60,14 @@ def main():
     sys.path.insert(0, os.path.abspath(a.anchors))
     import bench_pybullet_grasp as B  # noqa: E402  (the anchor: constants and tube writer)
 
-    tube_obj = B.TUBE_OBJ if os.path.exists(B.TUBE_OBJ) else os.path.join(tempfile.mkdtemp(), "tube_32.obj")
-    if not os.path.exists(tube_obj):
-        B.write_tube_obj(tube_obj)
+    tube_obj = tube_mesh(B)
 
     scenes = json.load(open(a.trials))
     c = p.connect(p.DIRECT)
     agree = total = ours_ok = theirs_ok = 0
     rows = []
     for sc in scenes:
-        p.resetSimulation(physicsClientId=c)
-        p.setTimeStep(B.TIMESTEP, physicsClientId=c)
-        p.setPhysicsEngineParameter(numSolverIterations=B.NUM_SOLVER_ITERATIONS,
-                                    numSubSteps=B.NUM_SUB_STEPS, physicsClientId=c)
-        p.setGravity(*B.GRAVITY, physicsClientId=c)
-        pc = p.createCollisionShape(p.GEOM_PLANE, planeNormal=[0, 0, 1], physicsClientId=c)
-        plane = p.createMultiBody(0, pc, -1, [0, 0, 0], physicsClientId=c)
-        p.changeDynamics(plane, -1, lateralFriction=B.PLANE_LATERAL_FRICTION, physicsClientId=c)
-        tc = p.createCollisionShape(p.GEOM_MESH, fileName=tube_obj, physicsClientId=c)
-        tube = p.createMultiBody(B.TUBE_MASS, tc, -1, sc["tube_pos"], sc["tube_quat_xyzw"], physicsClientId=c)
-        p.changeDynamics(tube, -1, lateralFriction=B.TUBE_LATERAL_FRICTION,
-                         rollingFriction=B.TUBE_ROLLING_FRICTION, spinningFriction=B.TUBE_SPINNING_FRICTION,
-                         restitution=B.TUBE_RESTITUTION, physicsClientId=c)
+        tube = reset_scene(c, B, tube_obj, sc)
         grip = p.loadURDF(os.path.join(os.path.abspath(a.anchors), "gripper.urdf"), B.GRIPPER_PARK,
                           [0, 0, 0, 1], physicsClientId=c)
         for j in (0, 1):

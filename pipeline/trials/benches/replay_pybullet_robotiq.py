@@ -24,7 +24,6 @@ import argparse
 import json
 import os
 import sys
-import tempfile
 import time
 
 import pybullet as p
@@ -51,10 +50,10 @@ def main():
     a = ap.parse_args()
     sys.path.insert(0, os.path.abspath(a.anchors))
     import bench_pybullet_grasp as B  # noqa: E402  (the anchor: constants and tube writer)
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    from replay_pybullet import reset_scene, tube_mesh  # noqa: E402  (the same scene)
 
-    tube_obj = B.TUBE_OBJ if os.path.exists(B.TUBE_OBJ) else os.path.join(tempfile.mkdtemp(), "tube_32.obj")
-    if not os.path.exists(tube_obj):
-        B.write_tube_obj(tube_obj)
+    tube_obj = tube_mesh(B)
 
     data = json.load(open(a.trials))
     hdr = {k: v for k, v in data.items() if k != "scenes"}
@@ -62,19 +61,7 @@ def main():
     rows = []
     t_trials = 0.0
     for sc in data["scenes"]:
-        p.resetSimulation(physicsClientId=c)
-        p.setTimeStep(B.TIMESTEP, physicsClientId=c)
-        p.setPhysicsEngineParameter(numSolverIterations=B.NUM_SOLVER_ITERATIONS,
-                                    numSubSteps=B.NUM_SUB_STEPS, physicsClientId=c)
-        p.setGravity(*B.GRAVITY, physicsClientId=c)
-        pc = p.createCollisionShape(p.GEOM_PLANE, planeNormal=[0, 0, 1], physicsClientId=c)
-        plane = p.createMultiBody(0, pc, -1, [0, 0, 0], physicsClientId=c)
-        p.changeDynamics(plane, -1, lateralFriction=B.PLANE_LATERAL_FRICTION, physicsClientId=c)
-        tc = p.createCollisionShape(p.GEOM_MESH, fileName=tube_obj, physicsClientId=c)
-        tube = p.createMultiBody(B.TUBE_MASS, tc, -1, sc["tube_pos"], sc["tube_quat_xyzw"], physicsClientId=c)
-        p.changeDynamics(tube, -1, lateralFriction=B.TUBE_LATERAL_FRICTION,
-                         rollingFriction=B.TUBE_ROLLING_FRICTION, spinningFriction=B.TUBE_SPINNING_FRICTION,
-                         restitution=B.TUBE_RESTITUTION, physicsClientId=c)
+        tube = reset_scene(c, B, tube_obj, sc)
         park = list(B.GRIPPER_PARK)
         grip = p.loadURDF(hdr["urdf"], park, [0, 0, 0, 1], physicsClientId=c)
         joints = {}

@@ -303,6 +303,56 @@ impl Agreement {
     }
 }
 
+/// One timed run of a trial list on all threads: each trial's outcome and simulated steps.
+struct Timed {
+    success: Vec<bool>,
+    simulated: Vec<u32>,
+    secs: f64,
+}
+
+impl Timed {
+    /// Runs `trial(scene, t)` (returning [`one`]'s figures) for every pair of `work`.
+    fn run(work: &[(usize, u32)], trial: impl Fn(usize, u32) -> (bool, u32, u32) + Sync) -> Timed {
+        let t0 = Instant::now();
+        let out: Vec<(bool, u32)> = work
+            .par_iter()
+            .map(|&(s, t)| {
+                let (ok, _, simulated) = trial(s, t);
+                (ok, simulated)
+            })
+            .collect();
+        let secs = t0.elapsed().as_secs_f64();
+        let (success, simulated) = out.into_iter().unzip();
+        Timed {
+            success,
+            simulated,
+            secs,
+        }
+    }
+
+    /// Trials whose outcome equals `reference`'s.
+    fn agree(&self, reference: &[bool]) -> usize {
+        self.success
+            .iter()
+            .zip(reference)
+            .filter(|(o, e)| o == e)
+            .count()
+    }
+
+    fn successes(&self) -> usize {
+        self.success.iter().filter(|o| **o).count()
+    }
+
+    fn trials_per_s(&self) -> f64 {
+        self.success.len() as f64 / self.secs
+    }
+
+    fn simulated_steps_per_trial(&self) -> f64 {
+        self.simulated.iter().map(|s| f64::from(*s)).sum::<f64>()
+            / self.simulated.len().max(1) as f64
+    }
+}
+
 /// Runs the same random trials (`trials_per_scene` on each of `scenes_n` scenes of `setup`)
 /// with the exact protocol (every step simulated) and with each decided-outcome shortcut of
 /// `base` on its own and all together, and counts how often each agrees with the exact
@@ -370,43 +420,29 @@ pub fn bench_shortcuts(
     let mut reference: Vec<bool> = Vec::new();
     let mut rows = Vec::new();
     for (name, protocol) in variants {
-        let t0 = Instant::now();
-        let out: Vec<(bool, u32)> = work
-            .par_iter()
-            .map(|&(s, t)| {
-                let (scene, tw) = &prepared[s];
-                let (ok, _, simulated) = one(scene, tw, t, &protocol);
-                (ok, simulated)
-            })
-            .collect();
-        let secs = t0.elapsed().as_secs_f64();
+        let run = Timed::run(&work, |s, t| {
+            let (scene, tw) = &prepared[s];
+            one(scene, tw, t, &protocol)
+        });
         if reference.is_empty() {
-            reference = out.iter().map(|o| o.0).collect();
+            reference.clone_from(&run.success);
         }
-        let n = out.len();
-        let agree = out
-            .iter()
-            .zip(&reference)
-            .filter(|(o, e)| o.0 == **e)
-            .count();
+        let count = |f: fn(bool, bool) -> bool| {
+            run.success
+                .iter()
+                .zip(&reference)
+                .filter(|(o, e)| f(**o, **e))
+                .count()
+        };
         rows.push(Agreement {
             protocol: name,
-            trials: n,
-            agree,
-            successes: out.iter().filter(|o| o.0).count(),
-            to_success: out
-                .iter()
-                .zip(&reference)
-                .filter(|(o, e)| o.0 && !**e)
-                .count(),
-            to_failure: out
-                .iter()
-                .zip(&reference)
-                .filter(|(o, e)| !o.0 && **e)
-                .count(),
-            trials_per_s: n as f64 / secs,
-            simulated_steps_per_trial: out.iter().map(|o| f64::from(o.1)).sum::<f64>()
-                / n.max(1) as f64,
+            trials: run.success.len(),
+            agree: run.agree(&reference),
+            successes: run.successes(),
+            to_success: count(|o, e| o && !e),
+            to_failure: count(|o, e| !o && e),
+            trials_per_s: run.trials_per_s(),
+            simulated_steps_per_trial: run.simulated_steps_per_trial(),
         });
     }
     Ok(rows)
@@ -470,31 +506,21 @@ pub fn bench_models(
             variants.insert(1, ("exact, 0.1 mm higher", control));
         }
         for (pname, protocol) in variants {
-            let t0 = Instant::now();
-            let out: Vec<(bool, u32)> = work
-                .par_iter()
-                .map(|&(s, t)| {
-                    let (ok, _, simulated) = one(&settled[s], &worlds[s], t, &protocol);
-                    (ok, simulated)
-                })
-                .collect();
-            let secs = t0.elapsed().as_secs_f64();
+            let run = Timed::run(&work, |s, t| one(&settled[s], &worlds[s], t, &protocol));
             if first.is_empty() {
-                first = out.iter().map(|o| o.0).collect();
+                first.clone_from(&run.success);
             }
             if own.is_empty() {
-                own = out.iter().map(|o| o.0).collect();
+                own.clone_from(&run.success);
             }
-            let n = out.len();
             rows.push(ModelAgreement {
                 name: format!("{gname}, {pname}"),
-                trials: n,
-                agree: out.iter().zip(&first).filter(|(o, e)| o.0 == **e).count(),
-                agree_own_exact: out.iter().zip(&own).filter(|(o, e)| o.0 == **e).count(),
-                successes: out.iter().filter(|o| o.0).count(),
-                trials_per_s: n as f64 / secs,
-                simulated_steps_per_trial: out.iter().map(|o| f64::from(o.1)).sum::<f64>()
-                    / n.max(1) as f64,
+                trials: run.success.len(),
+                agree: run.agree(&first),
+                agree_own_exact: run.agree(&own),
+                successes: run.successes(),
+                trials_per_s: run.trials_per_s(),
+                simulated_steps_per_trial: run.simulated_steps_per_trial(),
             });
         }
     }

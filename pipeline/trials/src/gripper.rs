@@ -194,10 +194,7 @@ fn fk(robot: &urdf_rs::Robot, link_name: &str) -> Option<Tf> {
             return None;
         }
     }
-    let mut tf = Tf {
-        r: grasp_sim::math::DMat3::IDENTITY,
-        t: grasp_sim::math::DVec3::ZERO,
-    };
+    let mut tf = Tf::IDENTITY;
     for j in chain.iter().rev() {
         // Joint value: the lower limit (0 for every 2F-85 joint), through the mimic rule.
         let q = match &j.mimic {
@@ -214,7 +211,8 @@ fn fk(robot: &urdf_rs::Robot, link_name: &str) -> Option<Tf> {
     Some(tf)
 }
 
-/// The collision-mesh vertices of a link in its own frame, metres (mesh `scale` applied).
+/// The collision-mesh vertices of a link in its own frame, metres (mesh `scale` applied;
+/// primitive shapes are not read).
 fn link_points(
     path: &Path,
     l: &urdf_rs::Link,
@@ -224,27 +222,9 @@ fn link_points(
         let urdf_rs::Geometry::Mesh { filename, scale } = &c.geometry else {
             continue;
         };
-        let file = path
-            .parent()
-            .unwrap_or(Path::new("."))
-            .join(filename.trim_start_matches("file://"));
-        let err = |message: String| GripperError::Mesh {
-            path: file.clone(),
-            link: l.name.clone(),
-            message,
-        };
-        let mut f = std::fs::File::open(&file).map_err(|e| err(e.to_string()))?;
-        let mesh = stl_io::read_stl(&mut f).map_err(|e| err(e.to_string()))?;
-        let s = scale.map_or([1.0; 3], |s| [s[0], s[1], s[2]]);
+        let (pts, _) = crate::linkage::read_mesh(path, l, filename, *scale)?;
         let origin = Tf::from_pose(&c.origin);
-        for v in &mesh.vertices {
-            let p = grasp_sim::math::DVec3::new(
-                f64::from(v[0]) * s[0],
-                f64::from(v[1]) * s[1],
-                f64::from(v[2]) * s[2],
-            );
-            out.push(origin.r * p + origin.t);
-        }
+        out.extend(pts.into_iter().map(|p| origin.apply(p)));
     }
     Ok(out)
 }

@@ -195,42 +195,51 @@ fn unsupported(path: &Path, message: impl Into<String>) -> GripperError {
 /// A link's collision geometry in the link frame: triangle meshes (points, triangles).
 type Meshes = Vec<(Vec<DVec3>, Vec<[u32; 3]>)>;
 
+/// A link's binary-STL collision mesh (`filename` relative to the URDF at `path`, each axis
+/// scaled by `scale`), in the mesh's frame: points in metres and triangles.
+pub(crate) fn read_mesh(
+    path: &Path,
+    l: &urdf_rs::Link,
+    filename: &str,
+    scale: Option<urdf_rs::Vec3>,
+) -> Result<(Vec<DVec3>, Vec<[u32; 3]>), GripperError> {
+    let file = path
+        .parent()
+        .unwrap_or(Path::new("."))
+        .join(filename.trim_start_matches("file://"));
+    let err = |message: String| GripperError::Mesh {
+        path: file.clone(),
+        link: l.name.clone(),
+        message,
+    };
+    let mut f = std::fs::File::open(&file).map_err(|e| err(e.to_string()))?;
+    let mesh = stl_io::read_stl(&mut f).map_err(|e| err(e.to_string()))?;
+    let s = scale.map_or([1.0; 3], |s| [s[0], s[1], s[2]]);
+    let pts = mesh
+        .vertices
+        .iter()
+        .map(|v| {
+            DVec3::new(
+                f64::from(v[0]) * s[0],
+                f64::from(v[1]) * s[1],
+                f64::from(v[2]) * s[2],
+            )
+        })
+        .collect();
+    let tris = mesh
+        .faces
+        .iter()
+        .map(|f| f.vertices.map(|i| i as u32))
+        .collect();
+    Ok((pts, tris))
+}
+
 fn link_meshes(path: &Path, l: &urdf_rs::Link) -> Result<Meshes, GripperError> {
     let mut out = Vec::new();
     for c in &l.collision {
         let origin = Tf::from_pose(&c.origin);
         let (pts, tris): (Vec<DVec3>, Vec<[u32; 3]>) = match &c.geometry {
-            urdf_rs::Geometry::Mesh { filename, scale } => {
-                let file = path
-                    .parent()
-                    .unwrap_or(Path::new("."))
-                    .join(filename.trim_start_matches("file://"));
-                let err = |message: String| GripperError::Mesh {
-                    path: file.clone(),
-                    link: l.name.clone(),
-                    message,
-                };
-                let mut f = std::fs::File::open(&file).map_err(|e| err(e.to_string()))?;
-                let mesh = stl_io::read_stl(&mut f).map_err(|e| err(e.to_string()))?;
-                let s = scale.map_or([1.0; 3], |s| [s[0], s[1], s[2]]);
-                let pts = mesh
-                    .vertices
-                    .iter()
-                    .map(|v| {
-                        DVec3::new(
-                            f64::from(v[0]) * s[0],
-                            f64::from(v[1]) * s[1],
-                            f64::from(v[2]) * s[2],
-                        )
-                    })
-                    .collect();
-                let tris = mesh
-                    .faces
-                    .iter()
-                    .map(|f| f.vertices.map(|i| i as u32))
-                    .collect();
-                (pts, tris)
-            }
+            urdf_rs::Geometry::Mesh { filename, scale } => read_mesh(path, l, filename, *scale)?,
             urdf_rs::Geometry::Box { size } => {
                 let h = DVec3::new(size[0], size[1], size[2]) / 2.0;
                 let pts = (0..8)
