@@ -7,4 +7,5 @@
 set -euo pipefail
 : "${PIPELINE:?set PIPELINE to the pipeline file}"
 export RAYON_NUM_THREADS=${SLURM_CPUS_PER_TASK:-2}
-exec "${GRASP:-grasp}" run "$PIPELINE" --quiet
+# shellcheck disable=SC2086 # GRASP_ARGS is a list of arguments (e.g. "--only sim" to merge one layer).
+exec "${GRASP:-grasp}" run "$PIPELINE" --quiet ${GRASP_ARGS:-}

@@ -15,7 +15,7 @@ pub enum EngineError {
     #[error(
         "workspace {workspace} is locked by another grasp run{holder}; wait for it to finish (the lock is released when that process exits)"
     )]
-    Locked { workspace: PathBuf, holder: String },
+    Locked { workspace: String, holder: String },
     #[error("{0}")]
     Selection(String),
     #[error("stages failed: {}", .0.join(", "))]

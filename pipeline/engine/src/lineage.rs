@@ -87,6 +87,8 @@ pub(crate) fn record_lineage(
     };
     let mut w = TableWriter::create(plan.workspace.runs_dir(), Table::Runs, options)?;
     w.write_records(&[record])?;
-    w.finish()?;
+    for part in w.finish()?.parts {
+        plan.workspace.publish_file(&part)?;
+    }
     Ok(())
 }

@@ -8,12 +8,31 @@ use grasp_io::{IoError, Workspace};
 use crate::output::io_err;
 use crate::{EngineError, Plan};
 
-/// The workspace lock: exclusive for a plain run, shared between shard processes.
+/// The workspace lock: exclusive for a plain run, shared between shard processes. In an object
+/// store it is an object with a lease (`grasp_io::remote`); the local cache is locked too, so
+/// two processes on one host never share a cache folder's staging.
 pub(crate) struct WorkspaceLock {
     _file: fs::File,
+    _remote: Option<grasp_io::remote::RemoteLock>,
 }
 
-pub(crate) fn lock(workspace: &Workspace, shared: bool) -> Result<WorkspaceLock, EngineError> {
+pub(crate) fn lock(
+    workspace: &Workspace,
+    shared: bool,
+    run_id: &str,
+) -> Result<WorkspaceLock, EngineError> {
+    let file = lock_local(workspace, shared)?;
+    let remote = match workspace.remote() {
+        Some(r) => Some(r.lock(run_id, shared)?),
+        None => None,
+    };
+    Ok(WorkspaceLock {
+        _file: file,
+        _remote: remote,
+    })
+}
+
+fn lock_local(workspace: &Workspace, shared: bool) -> Result<fs::File, EngineError> {
     let path = workspace.lock_path();
     fs::create_dir_all(path.parent().expect("lock parent"))
         .map_err(IoError::io("creating folder", &path))?;
@@ -35,7 +54,7 @@ pub(crate) fn lock(workspace: &Workspace, shared: bool) -> Result<WorkspaceLock,
             let holder = fs::read_to_string(&path).unwrap_or_default();
             let holder = holder.trim();
             return Err(EngineError::Locked {
-                workspace: workspace.root().to_owned(),
+                workspace: workspace.root().display().to_string(),
                 holder: if holder.is_empty() {
                     String::new()
                 } else {
@@ -51,12 +70,30 @@ pub(crate) fn lock(workspace: &Workspace, shared: bool) -> Result<WorkspaceLock,
         let _ = file.seek(std::io::SeekFrom::Start(0));
         let _ = write!(file, "pid {}", std::process::id());
     }
-    Ok(WorkspaceLock { _file: file })
+    Ok(file)
 }
 
-/// Removes what killed runs left behind: staging folders and uncommitted versions.
+/// Removes what killed runs left behind: staging folders and uncommitted versions (in the
+/// store too: prefixes of versions no manifest names, which only an exclusive run may judge).
 pub(crate) fn clean_leftovers(plan: &Plan) -> Result<(), EngineError> {
     let ws = &plan.workspace;
+    if ws.remote().is_some() {
+        for stage in &plan.stages {
+            let current = ws.read_manifest(&stage.output)?.map(|m| m.version);
+            for v in ws.stored_versions(&stage.output)? {
+                if current.as_deref() != Some(v.as_str()) {
+                    tracing::info!("removing uncommitted version {}/{v}", stage.output);
+                    ws.unpublish_dir(&ws.output_dir(&stage.output).join(&v))?;
+                }
+            }
+            if let Some(remote) = ws.remote() {
+                remote.prune_shards(
+                    &format!("stages/{}/shards", stage.output),
+                    &stage.fingerprint,
+                )?;
+            }
+        }
+    }
     let staging = ws.staging_dir();
     if staging.is_dir() {
         fs::remove_dir_all(&staging).map_err(io_err("removing", &staging))?;

@@ -67,6 +67,24 @@ impl Plan {
         Plan::from_spec(&SpecFile::read(path)?, registry)
     }
 
+    /// [`Plan::load`] with the workspace replaced by `workspace` (`grasp run -w`): an
+    /// object-store URL or a folder, relative to the current folder.
+    pub fn load_in(
+        path: &Path,
+        registry: &Registry,
+        workspace: Option<&str>,
+    ) -> Result<Plan, EngineError> {
+        let mut file = SpecFile::read(path)?;
+        if let Some(w) = workspace {
+            let is_path = !w.contains("://");
+            file.spec.workspace = match std::env::current_dir() {
+                Ok(cwd) if is_path => cwd.join(w),
+                _ => PathBuf::from(w),
+            };
+        }
+        Plan::from_spec(&file, registry)
+    }
+
     /// Validates a parsed pipeline.
     pub fn from_spec(file: &SpecFile, registry: &Registry) -> Result<Plan, EngineError> {
         let spec = &file.spec;
@@ -129,7 +147,13 @@ impl Plan {
         // Validate params and fingerprint in dependency order.
         let mut planned: BTreeMap<String, PlannedStage> = BTreeMap::new();
         let mut stages = Vec::new();
-        let workspace = Workspace::new(base_dir.join(&spec.workspace));
+        let workspace =
+            Workspace::open(&spec.workspace.to_string_lossy(), &base_dir).map_err(|e| {
+                EngineError::File {
+                    path: file.path.clone(),
+                    message: format!("workspace: {}", grasp_schema::error::chain(&e)),
+                }
+            })?;
         let mut hashes = HashCache::load(workspace.source_hash_cache());
         for name in order {
             let stage = &spec.stages[&name];

@@ -177,7 +177,7 @@ pub fn run(plan: &Plan, options: &RunOptions) -> Result<RunSummary, EngineError>
     let _lock = if options.dry_run {
         None
     } else {
-        Some(lock(&plan.workspace, options.shard.is_some())?)
+        Some(lock(&plan.workspace, options.shard.is_some(), &run_id)?)
     };
     if !options.dry_run && options.shard.is_none() {
         clean_leftovers(plan)?;
@@ -290,7 +290,7 @@ pub fn run(plan: &Plan, options: &RunOptions) -> Result<RunSummary, EngineError>
                         Some(m) => inputs.push(InputOutput {
                             stage: n.clone(),
                             kind: input.kind.kind().to_owned(),
-                            dir: plan.workspace.output_dir(&input.output).join(&m.version),
+                            dir: plan.workspace.version_dir(&input.output, &m)?,
                             manifest: m,
                         }),
                         None => missing = Some(n.clone()),
@@ -374,6 +374,12 @@ fn execute(
     spinner.enable_steady_tick(std::time::Duration::from_millis(200));
     let log_rel = PathBuf::from(&stage.name).join(format!("{run_id}.log"));
     let result = execute_inner(plan, stage, inputs, shard, run_id, multi, &log_rel);
+    let log_path = plan.workspace.logs_dir().join(&log_rel);
+    if log_path.exists()
+        && let Err(e) = plan.workspace.publish_file(&log_path)
+    {
+        tracing::warn!(stage = %stage.name, "uploading the log: {}", chain(&e));
+    }
     let ended_us = now_us();
     spinner.finish_and_clear();
     let (outcome, rows, error) = match result {
@@ -466,11 +472,14 @@ fn execute_inner(
             fs::remove_dir_all(&done).map_err(io_err("removing", &done))?;
         }
         fs::rename(&staging, &done).map_err(io_err("renaming into place", &done))?;
+        ws.publish_shard(&done, run_id)?;
         let (rows, _) = scan_output(&done, &plan.tables)?;
         return Ok((rows, true));
     }
 
     let version = format!("v-{run_id}");
+    // What the commit checks is still current (in a store: the manifest's version now).
+    let (old, token) = ws.read_manifest_versioned(&stage.output)?;
     let staging = ws.staging_dir().join(format!("{}-{run_id}", stage.output));
     fs::create_dir_all(&staging).map_err(io_err("creating folder", &staging))?;
     let ctx = make_ctx(staging.clone(), None, log);
@@ -481,6 +490,7 @@ fn execute_inner(
         stage.fingerprint
     ));
 
+    ws.fetch_shards(&shards_root)?;
     let shard_dirs = complete_shards(&shards_root);
     let result = if let Some((count, present)) = shard_dirs {
         // Merge: run the shards nobody ran, then gather every shard's parts.
@@ -532,7 +542,8 @@ fn execute_inner(
     fs::create_dir_all(&out_dir).map_err(io_err("creating folder", &out_dir))?;
     let final_dir = out_dir.join(&version);
     fs::rename(&staging, &final_dir).map_err(io_err("renaming into place", &final_dir))?;
-    let old = ws.read_manifest(&stage.output)?;
+    // In a store: every file under the version's fresh prefix first, the manifest last.
+    ws.publish_dir(&final_dir)?;
     let manifest = Manifest {
         stage: stage.name.clone(),
         kind: stage.kind.kind().to_owned(),
@@ -551,16 +562,30 @@ fn execute_inner(
         engine_version: crate::ENGINE_VERSION.to_owned(),
         source_digest: stage.source_digest.clone(),
     };
-    ws.write_manifest(&stage.output, &manifest)?;
+    if let Err(e) = ws.commit_manifest(&stage.output, &manifest, Some(&token)) {
+        let _ = fs::remove_dir_all(&final_dir);
+        let _ = ws.unpublish_dir(&final_dir);
+        return Err(Box::new(e));
+    }
     ctx.info(format!("committed {version}: {tables:?}"));
     // The old version is garbage now.
     if let Some(old) = old
         && old.version != version
     {
-        let _ = fs::remove_dir_all(out_dir.join(old.version));
+        let _ = fs::remove_dir_all(out_dir.join(&old.version));
+        if let Err(e) = ws.unpublish_dir(&out_dir.join(&old.version)) {
+            ctx.warn(format!(
+                "removing old version {}: {}",
+                old.version,
+                chain(&e)
+            ));
+        }
     }
     if shards_root.exists() {
         let _ = fs::remove_dir_all(out_dir.join("shards"));
+        if let Err(e) = ws.unpublish_dir(&out_dir.join("shards")) {
+            ctx.warn(format!("removing merged shards: {}", chain(&e)));
+        }
     }
     Ok((tables, false))
 }

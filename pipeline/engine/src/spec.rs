@@ -12,7 +12,8 @@ use crate::EngineError;
 #[derive(Debug, Clone, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct PipelineSpec {
-    /// Workspace folder holding every stage's output, relative to the pipeline file.
+    /// Workspace holding every stage's output: a folder, relative to the pipeline file, or an
+    /// object-store URL (`s3://bucket/prefix`, `gs://…`, `az://…`).
     pub workspace: PathBuf,
     /// How many independent stages may run at once (default 2). Each stage is parallel inside.
     #[serde(default)]

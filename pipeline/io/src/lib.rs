@@ -10,6 +10,7 @@
 mod atomic;
 pub mod npy;
 mod read;
+pub mod remote;
 pub mod sample_data;
 pub mod stage_table;
 pub mod workspace;
@@ -24,7 +25,7 @@ use grasp_schema::error::Foreign;
 
 pub use atomic::{write_atomic, write_atomic_with};
 pub use read::{TableReader, list_parts, read_batches, read_records, row_count};
-pub use workspace::{Manifest, Workspace};
+pub use workspace::{CommitToken, Manifest, Workspace};
 pub use write::{TableWriter, WriteOptions, WriteSummary};
 
 /// Errors of table I/O. Every variant names the file it concerns; the cause is its
@@ -59,6 +60,23 @@ pub enum IoError {
     },
     #[error("table folder {path} does not exist")]
     MissingTable { path: PathBuf },
+    #[error("{op} {url}")]
+    Store {
+        op: &'static str,
+        url: String,
+        #[source]
+        source: Foreign<Box<object_store::Error>>,
+    },
+    #[error("workspace URL `{url}`: {reason}")]
+    BadUrl { url: String, reason: String },
+    #[error(
+        "workspace {workspace} is locked by another grasp run ({holder}); wait for it to finish (the lock is released when that run ends, or taken over once its lease expires)"
+    )]
+    Locked { workspace: String, holder: String },
+    #[error(
+        "{url} changed while this stage ran (another run committed it); nothing of this run was published there: rerun"
+    )]
+    Conflict { url: String },
 }
 
 impl IoError {

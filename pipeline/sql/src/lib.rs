@@ -72,10 +72,22 @@ pub async fn register_parquet_dirs(
     dirs: &[std::path::PathBuf],
     schema: Option<arrow::datatypes::SchemaRef>,
 ) -> Result<(), DataFusionError> {
-    let urls = dirs
+    let locations: Vec<String> = dirs.iter().map(|d| d.display().to_string()).collect();
+    register_parquet_locations(ctx, name, &locations, schema).await
+}
+
+/// [`register_parquet_dirs`] over folders or URLs (`s3://bucket/…/table/`; the store must be
+/// registered with the session, as [`register_workspace`] does).
+pub async fn register_parquet_locations(
+    ctx: &SessionContext,
+    name: datafusion::common::TableReference,
+    locations: &[String],
+    schema: Option<arrow::datatypes::SchemaRef>,
+) -> Result<(), DataFusionError> {
+    let urls = locations
         .iter()
         .map(|d| {
-            let mut s = d.display().to_string();
+            let mut s = d.clone();
             if !s.ends_with('/') {
                 s.push('/');
             }
@@ -96,20 +108,21 @@ async fn register_listing(
     ctx: &SessionContext,
     name: datafusion::common::TableReference,
     table: &str,
-    dirs: &[std::path::PathBuf],
+    locations: &[String],
     tables: &[TableDef],
 ) -> Result<(), SqlError> {
     let schema = tables
         .iter()
         .find(|t| t.name == table)
         .map(TableDef::schema);
-    Ok(register_parquet_dirs(ctx, name, dirs, schema).await?)
+    Ok(register_parquet_locations(ctx, name, locations, schema).await?)
 }
 
 /// Registers every committed table of `workspace`: `<output>.<table>` for each stage output,
 /// `<table>` over every output that has it, and `runs` (lineage). A table of `tables` (the
 /// binary's registry) gets its canonical schema; a table no registered kind writes (a
-/// workspace from another build) gets the schema its files carry. Returns the names
+/// workspace from another build) gets the schema its files carry. A workspace in an object
+/// store is read there, through the store registered with the session. Returns the names
 /// registered.
 pub async fn register_workspace(
     ctx: &SessionContext,
@@ -117,10 +130,18 @@ pub async fn register_workspace(
     tables: &[TableDef],
 ) -> Result<Vec<String>, SqlError> {
     let catalog = ctx.catalog("grasp").expect("default catalog");
+    if let Some(remote) = workspace.remote() {
+        ctx.register_object_store(&remote.store_url(), remote.store());
+    }
     let mut names = Vec::new();
-    let mut by_table: std::collections::BTreeMap<String, Vec<std::path::PathBuf>> =
+    let mut by_table: std::collections::BTreeMap<String, Vec<String>> =
         std::collections::BTreeMap::default();
-    for (output, table, dir) in workspace.committed_tables()? {
+    // Manifests are read through grasp-io's own store runtime: this thread waits for them.
+    let (located, runs) = (
+        workspace.committed_table_locations()?,
+        workspace.runs_location()?,
+    );
+    for (output, table, dir) in located {
         if catalog.schema(&output).is_none() {
             catalog.register_schema(&output, Arc::new(MemorySchemaProvider::new()))?;
         }
@@ -135,8 +156,7 @@ pub async fn register_workspace(
         names.push(format!("{output}.{table}"));
         by_table.entry(table).or_default().push(dir);
     }
-    let runs = workspace.runs_dir();
-    if runs.is_dir() {
+    if let Some(runs) = runs {
         by_table.entry("runs".into()).or_default().push(runs);
     }
     for (table, dirs) in by_table {

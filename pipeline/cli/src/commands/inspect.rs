@@ -10,9 +10,9 @@ use grasp_schema::TableDef;
 pub struct InspectArgs {
     /// A table folder, or `<stage>.<table>` / `<table>` within --workspace.
     pub table: String,
-    /// The workspace folder, for `<stage>.<table>` names.
-    #[arg(short, long, value_name = "DIR", default_value = "runs/quickstart")]
-    pub workspace: PathBuf,
+    /// The workspace (a folder or an object-store URL), for `<stage>.<table>` names.
+    #[arg(short, long, value_name = "DIR|URL", default_value = "runs/quickstart")]
+    pub workspace: String,
     /// Rows to show.
     #[arg(short = 'n', long, default_value_t = 5)]
     pub rows: usize,
@@ -34,7 +34,7 @@ fn resolve(args: &InspectArgs) -> Result<(PathBuf, TableDef)> {
         })?;
         return Ok((path, table));
     }
-    let ws = grasp_io::Workspace::new(&args.workspace);
+    let ws = grasp_io::Workspace::open(&args.workspace, std::path::Path::new("."))?;
     let (stage, table) = match args.table.split_once('.') {
         Some((s, t)) => (Some(s), t),
         None => (None, args.table.as_str()),
@@ -53,7 +53,7 @@ fn resolve(args: &InspectArgs) -> Result<(PathBuf, TableDef)> {
         [] => bail!(
             "no committed table `{}` in workspace {}",
             args.table,
-            args.workspace.display()
+            args.workspace
         ),
         many => bail!(
             "`{table}` is written by several stages ({}): name one as <stage>.{table}",

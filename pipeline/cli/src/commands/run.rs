@@ -27,6 +27,11 @@ pub struct RunArgs {
     /// plain run merges the shards and continues.
     #[arg(long, value_name = "I/N", value_parser = parse_shard)]
     pub shard: Option<Shard>,
+    /// Use this workspace instead of the pipeline's `workspace:`: a folder, or an object-store
+    /// URL (`s3://bucket/prefix`, `gs://…`, `az://…`; credentials and endpoint from the
+    /// store's environment variables, e.g. `AWS_ENDPOINT`).
+    #[arg(short, long, value_name = "DIR|URL", env = "GRASP_WORKSPACE")]
+    pub workspace: Option<String>,
 }
 
 fn parse_shard(s: &str) -> Result<Shard, String> {
@@ -37,14 +42,17 @@ fn parse_shard(s: &str) -> Result<Shard, String> {
 pub struct StatusArgs {
     /// The pipeline file (YAML).
     pub pipeline: PathBuf,
+    /// Use this workspace instead of the pipeline's `workspace:` (a folder or a URL).
+    #[arg(short, long, value_name = "DIR|URL", env = "GRASP_WORKSPACE")]
+    pub workspace: Option<String>,
 }
 
-fn load(path: &std::path::Path) -> Result<Plan> {
-    Ok(Plan::load(path, &crate::kinds::registry())?)
+fn load(path: &std::path::Path, workspace: Option<&str>) -> Result<Plan> {
+    Ok(Plan::load_in(path, &crate::kinds::registry(), workspace)?)
 }
 
 pub fn run(args: &RunArgs, quiet: bool) -> Result<()> {
-    let plan = load(&args.pipeline)?;
+    let plan = load(&args.pipeline, args.workspace.as_deref())?;
     let options = RunOptions {
         force: args.force.iter().cloned().collect::<BTreeSet<_>>(),
         only: args.only.iter().cloned().collect(),
@@ -63,7 +71,7 @@ pub fn run(args: &RunArgs, quiet: bool) -> Result<()> {
                 "pipeline {} done in {:.1} s; workspace {}",
                 plan.path.display(),
                 started.elapsed().as_secs_f64(),
-                plan.workspace.root().display()
+                plan.workspace.location()
             );
             Ok(())
         }
@@ -72,7 +80,7 @@ pub fn run(args: &RunArgs, quiet: bool) -> Result<()> {
 }
 
 pub fn status(args: &StatusArgs) -> Result<()> {
-    let plan = load(&args.pipeline)?;
+    let plan = load(&args.pipeline, args.workspace.as_deref())?;
     let mut out = std::io::stdout().lock();
     for (stage, kind, status) in grasp_engine::status(&plan)? {
         let s = match status {

@@ -29,9 +29,11 @@ pub struct SqlArgs {
     /// Replace `${NAME}` in the query by VALUE (repeatable), e.g. `--param run=abc`.
     #[arg(long, value_name = "NAME=VALUE")]
     pub param: Vec<String>,
-    /// The workspace folder (the `workspace:` of a pipeline).
-    #[arg(short, long, value_name = "DIR", default_value = "runs/quickstart")]
-    pub workspace: PathBuf,
+    /// The workspace (the `workspace:` of a pipeline): a folder, or an object-store URL
+    /// (`s3://bucket/prefix`; credentials and endpoint from the store's environment
+    /// variables), read there directly.
+    #[arg(short, long, value_name = "DIR|URL", default_value = "runs/quickstart")]
+    pub workspace: String,
     #[arg(long, value_enum, default_value = "table")]
     pub format: OutputFormat,
     /// Write the result to FILE instead of stdout.
@@ -63,10 +65,11 @@ pub fn sql(args: &SqlArgs) -> Result<()> {
         (None, None) => unreachable!("clap requires one"),
     };
     let query = substitute(&text, &args.param)?;
-    if !args.workspace.is_dir() {
+    let workspace = grasp_io::Workspace::open(&args.workspace, std::path::Path::new("."))?;
+    if !workspace.exists()? {
         bail!(
             "workspace {} does not exist (run a pipeline first, or pass --workspace)",
-            args.workspace.display()
+            workspace.location()
         );
     }
     let rt = tokio::runtime::Builder::new_multi_thread()
@@ -74,12 +77,7 @@ pub fn sql(args: &SqlArgs) -> Result<()> {
         .build()?;
     let batches = rt.block_on(async {
         let ctx = grasp_sql::session();
-        grasp_sql::register_workspace(
-            &ctx,
-            &grasp_io::Workspace::new(&args.workspace),
-            &crate::kinds::registry().tables(),
-        )
-        .await?;
+        grasp_sql::register_workspace(&ctx, &workspace, &crate::kinds::registry().tables()).await?;
         grasp_sql::query(&ctx, &query).await
     })?;
     write_batches(&batches, args.format, args.output.as_deref())
