@@ -5,11 +5,15 @@
 #   kubectl apply -f deploy/k8s/shards-job.yaml
 #   kubectl wait --for=condition=complete job/grasp-shards --timeout=24h
 #
-# The image: a container with `grasp` on PATH, this repository (or at least deploy/shard.sh and
-# the pipeline files) at /repo, and the workspace on a volume every pod mounts read-write
-# (ReadWriteMany: NFS, CephFS, ...). Keep `completions`, `parallelism` and SHARD_COUNT equal to
-# the shard count. Not exercised by the tests: pipeline/cli/tests/shards.rs runs deploy/shard.sh
-# with JOB_COMPLETION_INDEX set as the Job controller sets it, without a cluster.
+# The image: deploy/Containerfile (`grasp` on PATH, the deploy scripts and pipeline files at
+# /repo). The workspace: either an object store, named by GRASP_WORKSPACE (s3://, gs://, az://)
+# with the store's credentials from a Secret (below: AWS_*), where each pod writes its shard
+# without a shared volume; or a volume every pod mounts read-write (ReadWriteMany: NFS,
+# CephFS, ...; drop GRASP_WORKSPACE and mount it at /repo/runs). Keep `completions`,
+# `parallelism` and SHARD_COUNT equal to the shard count. Not exercised on a Kubernetes
+# cluster: pipeline/cli/tests/shards.rs runs deploy/shard.sh with JOB_COMPLETION_INDEX set as the
+# Job controller sets it, and pipeline/cli/tests/object_store.rs runs shard processes with
+# separate caches against an S3 server.
 apiVersion: batch/v1
 kind: Job
 metadata:
@@ -34,6 +38,10 @@ spec:
               value: "8"
             - name: RAYON_NUM_THREADS
               value: "2"
+            - name: GRASP_WORKSPACE
+              value: s3://grasp-runs/mars-study
+          envFrom:
+            - secretRef: { name: grasp-s3 } # AWS_ACCESS_KEY_ID, AWS_SECRET_ACCESS_KEY, AWS_REGION (AWS_ENDPOINT off AWS)
           resources:
             requests: { cpu: "2", memory: 8Gi }
           volumeMounts:

@@ -1,10 +1,13 @@
-//! Workspaces on a real S3 server: commit, skip on rerun, `grasp status`, `grasp sql` over
-//! `s3://`, a SIGKILL during a part upload and during the manifest put, the lock, and shards
-//! from separate processes (each with its own cache, as on separate hosts) merged in the store.
+//! Workspaces on real object-store servers, S3 (moto's server) and Azure Blob Storage
+//! (Azurite): commit, skip on rerun, `grasp status`, `grasp sql` over `s3://` and `az://`, a
+//! SIGKILL during a part upload and during the manifest put, the lock, and shards from separate
+//! processes (each with its own cache, as on separate hosts) merged in the store.
 //!
-//! The server is moto's (`python3 -m pip install 'moto[server]'`): `$GRASP_TEST_S3_ENDPOINT`
-//! when `.ci/run` started one, else one started here for the test process. Without moto the
-//! tests print a notice and pass, except under CI (`$CI` set), where they fail.
+//! Servers: `$GRASP_TEST_S3_ENDPOINT` when `.ci/run` started moto, else one started here
+//! (`python3 -m pip install 'moto[server]'`); Azurite on 127.0.0.1:10000 when one listens there,
+//! else one started here (`npm install -g azurite`; containers are made with
+//! `python3 -m pip install azure-storage-blob`). Without them the tests print a notice and pass,
+//! except under CI (`$CI` set), where they fail. GCS has no emulator here.
 
 use std::io::{BufRead, BufReader, Read, Write};
 use std::path::{Path, PathBuf};
@@ -33,19 +36,71 @@ stages:
     params: { sampling: { trials_per_scene: 3 }, seed: 2, threads: 1 }
 ";
 
-/// moto's server, started for this test process unless `.ci/run` started one. It runs under a
+/// The object stores the tests run against: S3 (moto's server) and Azure Blob Storage
+/// (Azurite, Microsoft's emulator).
+#[derive(Clone, Copy, PartialEq, Debug)]
+enum Store {
+    S3,
+    Azure,
+}
+
+/// Azurite's well-known development account key (public, in Microsoft's documentation).
+const AZURITE_KEY: &str =
+    "Eby8vdM02xNOcqFlqUwJPLlmEtlCDXJ1OUzFT50uSRZ6IFsuFq2UVErCz4I6tq/K1SZFPTOtr/KBHBeksoGMGw==";
+const AZURITE_ACCOUNT: &str = "devstoreaccount1";
+/// Azurite's blob port: fixed, since `object_store`'s emulator mode reads it from
+/// `AZURITE_BLOB_STORAGE_URL` (default this port) in every process, this one included.
+const AZURITE_PORT: u16 = 10000;
+
+/// A server, started for this test process unless `.ci/run` started one. It runs under a
 /// Python parent that stops it when this process's end of its stdin closes.
 struct Server {
+    store: Store,
     endpoint: String,
     _keeper: Option<Child>,
 }
 
-fn server() -> Option<&'static Server> {
-    static SERVER: OnceLock<Option<Server>> = OnceLock::new();
-    SERVER
-        .get_or_init(|| {
+fn listening(port: u16) -> bool {
+    std::net::TcpStream::connect(("127.0.0.1", port)).is_ok()
+}
+
+/// Starts `argv` under a Python keeper and waits for `port` to listen.
+fn keep(argv: &[String], port: u16) -> Option<Child> {
+    let keeper = "import subprocess, sys, time, socket\n\
+        try:\n    p = subprocess.Popen(sys.argv[2:], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)\n\
+        except OSError:\n    sys.exit(3)\n\
+        for _ in range(200):\n\
+        \x20   try:\n        socket.create_connection(('127.0.0.1', int(sys.argv[1])), 0.2).close(); break\n\
+        \x20   except OSError:\n        time.sleep(0.05)\n\
+        print('ready', flush=True)\nsys.stdin.read()\np.kill()\np.wait()\n";
+    let mut child = Command::new("python3")
+        .arg("-c")
+        .arg(keeper)
+        .arg(port.to_string())
+        .args(argv)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .ok()?;
+    let mut line = String::new();
+    BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    if line.trim() != "ready" || !listening(port) {
+        let _ = child.kill();
+        let _ = child.wait();
+        return None;
+    }
+    Some(child)
+}
+
+fn start(store: Store) -> Option<Server> {
+    match store {
+        Store::S3 => {
             if let Ok(endpoint) = std::env::var("GRASP_TEST_S3_ENDPOINT") {
                 return Some(Server {
+                    store,
                     endpoint,
                     _keeper: None,
                 });
@@ -55,75 +110,163 @@ fn server() -> Option<&'static Server> {
                 .local_addr()
                 .unwrap()
                 .port();
-            let keeper = "import sys\n\
-                try:\n    from moto.server import ThreadedMotoServer\n\
-                except ImportError:\n    sys.exit(3)\n\
-                s = ThreadedMotoServer(ip_address='127.0.0.1', port=int(sys.argv[1]), verbose=False)\n\
-                s.start()\nprint('ready', flush=True)\nsys.stdin.read()\ns.stop()\n";
-            let mut child = Command::new("python3")
-                .args(["-c", keeper, &port.to_string()])
-                .stdin(Stdio::piped())
-                .stdout(Stdio::piped())
-                .stderr(Stdio::null())
-                .spawn()
-                .ok()?;
-            let mut line = String::new();
-            BufReader::new(child.stdout.take().unwrap())
-                .read_line(&mut line)
-                .unwrap();
-            if line.trim() != "ready" {
-                let _ = child.wait();
-                return None;
-            }
+            let argv =
+                ["moto_server", "-H", "127.0.0.1", "-p", &port.to_string()].map(str::to_owned);
+            let keeper = keep(&argv, port)?;
             Some(Server {
+                store,
                 endpoint: format!("http://127.0.0.1:{port}"),
-                _keeper: Some(child),
+                _keeper: Some(keeper),
             })
-        })
-        .as_ref()
+        }
+        Store::Azure => {
+            let endpoint = format!("http://127.0.0.1:{AZURITE_PORT}");
+            if listening(AZURITE_PORT) {
+                return Some(Server {
+                    store,
+                    endpoint,
+                    _keeper: None,
+                });
+            }
+            let argv = [
+                "azurite-blob",
+                "--blobHost",
+                "127.0.0.1",
+                "--blobPort",
+                &AZURITE_PORT.to_string(),
+                "--inMemoryPersistence",
+                "--silent",
+                "--skipApiVersionCheck",
+            ]
+            .map(str::to_owned);
+            let keeper = keep(&argv, AZURITE_PORT)?;
+            Some(Server {
+                store,
+                endpoint,
+                _keeper: Some(keeper),
+            })
+        }
+    }
+}
+
+fn server(store: Store) -> Option<&'static Server> {
+    static S3: OnceLock<Option<Server>> = OnceLock::new();
+    static AZURE: OnceLock<Option<Server>> = OnceLock::new();
+    match store {
+        Store::S3 => S3.get_or_init(|| start(store)).as_ref(),
+        Store::Azure => AZURE.get_or_init(|| start(store)).as_ref(),
+    }
 }
 
 /// The server, or `None` with a notice (a failure under CI).
-fn s3() -> Option<&'static Server> {
-    let s = server();
+fn store_server(store: Store) -> Option<&'static Server> {
+    let s = server(store);
     if s.is_none() {
+        let how = match store {
+            Store::S3 => {
+                "moto: python3 -m pip install 'moto[server]' (or set GRASP_TEST_S3_ENDPOINT)"
+            }
+            Store::Azure => {
+                "Azurite: npm install -g azurite, and python3 -m pip install azure-storage-blob"
+            }
+        };
         assert!(
             std::env::var_os("CI").is_none(),
-            "no S3 server: install moto (python3 -m pip install 'moto[server]') or set GRASP_TEST_S3_ENDPOINT"
+            "no {store:?} server: install {how}"
         );
-        eprintln!("notice: moto not installed; S3 workspace tests skipped");
+        eprintln!("notice: {how} missing; {store:?} workspace tests skipped");
     }
     s
 }
 
 impl Server {
-    /// Creates a bucket (moto takes unsigned requests).
+    /// Creates a bucket (moto takes unsigned requests) or a container (Azurite needs a signed
+    /// one: through Azure's Python SDK).
     fn bucket(&self, name: &str) {
-        let host = self.endpoint.trim_start_matches("http://");
-        let mut conn = std::net::TcpStream::connect(host).unwrap();
-        write!(
-            conn,
-            "PUT /{name} HTTP/1.1\r\nHost: {host}\r\nContent-Length: 0\r\nConnection: close\r\n\r\n"
-        )
-        .unwrap();
-        let mut reply = String::new();
-        conn.read_to_string(&mut reply).unwrap();
-        assert!(reply.starts_with("HTTP/1.1 200"), "{reply}");
+        match self.store {
+            Store::S3 => {
+                let host = self.endpoint.trim_start_matches("http://");
+                let mut conn = std::net::TcpStream::connect(host).unwrap();
+                write!(
+                    conn,
+                    "PUT /{name} HTTP/1.1\r\nHost: {host}\r\nContent-Length: 0\r\nConnection: close\r\n\r\n"
+                )
+                .unwrap();
+                let mut reply = String::new();
+                conn.read_to_string(&mut reply).unwrap();
+                assert!(reply.starts_with("HTTP/1.1 200"), "{reply}");
+            }
+            Store::Azure => {
+                let conn = format!(
+                    "DefaultEndpointsProtocol=http;AccountName={AZURITE_ACCOUNT};AccountKey={AZURITE_KEY};BlobEndpoint={}/{AZURITE_ACCOUNT};",
+                    self.endpoint
+                );
+                let out = Command::new("python3")
+                    .args([
+                        "-c",
+                        "import sys\nfrom azure.storage.blob import BlobServiceClient\nBlobServiceClient.from_connection_string(sys.argv[1]).create_container(sys.argv[2])",
+                        &conn,
+                        name,
+                    ])
+                    .output()
+                    .unwrap();
+                ok(
+                    &out,
+                    "creating the container (needs python3 -m pip install azure-storage-blob)",
+                );
+            }
+        }
     }
 
-    /// The workspace `s3://<bucket>/ws` as the test process reads it, with its own cache.
+    fn url(&self, bucket: &str) -> String {
+        match self.store {
+            Store::S3 => format!("s3://{bucket}/ws"),
+            Store::Azure => format!("az://{bucket}/ws"),
+        }
+    }
+
+    /// The store's own environment variables for a `grasp` process.
+    fn env(&self, cmd: &mut Command) {
+        match self.store {
+            Store::S3 => cmd
+                .env("AWS_ENDPOINT", &self.endpoint)
+                .env("AWS_ALLOW_HTTP", "true")
+                .env("AWS_ACCESS_KEY_ID", "test")
+                .env("AWS_SECRET_ACCESS_KEY", "test")
+                .env("AWS_REGION", "us-east-1"),
+            Store::Azure => cmd
+                .env("AZURE_STORAGE_USE_EMULATOR", "true")
+                .env("AZURE_STORAGE_ACCOUNT_NAME", AZURITE_ACCOUNT)
+                .env("AZURE_STORAGE_ACCOUNT_KEY", AZURITE_KEY),
+        };
+    }
+
+    /// The workspace as the test process reads it, with its own cache.
     fn workspace(&self, bucket: &str, cache: &Path) -> Workspace {
-        let store = object_store::aws::AmazonS3Builder::new()
-            .with_bucket_name(bucket)
-            .with_endpoint(&self.endpoint)
-            .with_allow_http(true)
-            .with_access_key_id("test")
-            .with_secret_access_key("test")
-            .with_region("us-east-1")
-            .build()
-            .unwrap();
-        let url = url::Url::parse(&format!("s3://{bucket}/ws/")).unwrap();
-        Workspace::with_remote(Remote::with_store(url, Arc::new(store)), cache)
+        let store: Arc<dyn object_store::ObjectStore> = match self.store {
+            Store::S3 => Arc::new(
+                object_store::aws::AmazonS3Builder::new()
+                    .with_bucket_name(bucket)
+                    .with_endpoint(&self.endpoint)
+                    .with_allow_http(true)
+                    .with_access_key_id("test")
+                    .with_secret_access_key("test")
+                    .with_region("us-east-1")
+                    .build()
+                    .unwrap(),
+            ),
+            Store::Azure => Arc::new(
+                object_store::azure::MicrosoftAzureBuilder::new()
+                    .with_use_emulator(true)
+                    .with_account(AZURITE_ACCOUNT)
+                    .with_access_key(AZURITE_KEY)
+                    .with_container_name(bucket)
+                    .build()
+                    .unwrap(),
+            ),
+        };
+        let url = url::Url::parse(&format!("{}/", self.url(bucket))).unwrap();
+        Workspace::with_remote(Remote::with_store(url, store), cache)
     }
 }
 
@@ -148,19 +291,15 @@ impl Case {
     }
 
     fn url(&self) -> String {
-        format!("s3://{}/ws", self.bucket)
+        self.server.url(&self.bucket)
     }
 
     /// `grasp ARGS` with the store's environment and the cache `cache` (one per "host").
     fn grasp(&self, cache: &str, args: &[&str]) -> Command {
         let mut c = Command::new(env!("CARGO_BIN_EXE_grasp"));
+        self.server.env(&mut c);
         c.args(args)
             .current_dir(self.dir.path())
-            .env("AWS_ENDPOINT", &self.server.endpoint)
-            .env("AWS_ALLOW_HTTP", "true")
-            .env("AWS_ACCESS_KEY_ID", "test")
-            .env("AWS_SECRET_ACCESS_KEY", "test")
-            .env("AWS_REGION", "us-east-1")
             .env("GRASP_CACHE_DIR", self.dir.path().join(cache))
             .env_remove("GRASP_WORKSPACE")
             .env_remove(grasp_io::remote::PAUSE_ENV);
@@ -282,9 +421,10 @@ fn sigkill(mut child: Child) {
     child.wait().unwrap(); // reaped: its pid is gone, as after a crash
 }
 
-#[test]
-fn a_pipeline_on_s3_commits_skips_and_answers_sql() {
-    let Some(server) = s3() else { return };
+fn a_pipeline_in_a_store_commits_skips_and_answers_sql(store: Store) {
+    let Some(server) = store_server(store) else {
+        return;
+    };
     let case = Case::new(server, "commit");
     let out = case.run("host-a", &[]);
     assert!(out.contains("done"), "{out}");
@@ -309,7 +449,7 @@ fn a_pipeline_on_s3_commits_skips_and_answers_sql() {
     );
     assert_eq!(status.matches("fresh").count(), 2, "{status}");
 
-    // SQL over s3:// gives what it gives over the local folder.
+    // SQL over s3:// (az://) gives what it gives over the local folder.
     let q = "SELECT scene_id, count(*) AS n, sum(CAST(success AS INT)) AS ok FROM grasps GROUP BY scene_id ORDER BY scene_id";
     let from_s3 = case.sql("host-d", q);
     let from_local = ok(
@@ -363,9 +503,10 @@ fn walk(dir: &Path) -> Vec<PathBuf> {
     out
 }
 
-#[test]
-fn a_kill_during_a_part_upload_or_the_manifest_put_loses_nothing() {
-    let Some(server) = s3() else { return };
+fn a_kill_during_a_part_upload_or_the_manifest_put_loses_nothing(store: Store) {
+    let Some(server) = store_server(store) else {
+        return;
+    };
     let case = Case::new(server, "kill");
     case.run("host-a", &[]);
     let committed = case.objects();
@@ -425,9 +566,10 @@ fn a_kill_during_a_part_upload_or_the_manifest_put_loses_nothing() {
     assert_eq!(digests(&case.store_view("c2")), before);
 }
 
-#[test]
-fn a_second_run_is_refused_while_the_first_holds_the_lock() {
-    let Some(server) = s3() else { return };
+fn a_second_run_is_refused_while_the_first_holds_the_lock(store: Store) {
+    let Some(server) = store_server(store) else {
+        return;
+    };
     let case = Case::new(server, "lock");
     case.run("host-a", &[]);
     let url = case.url();
@@ -477,9 +619,10 @@ fn a_second_run_is_refused_while_the_first_holds_the_lock() {
     assert_eq!(out.matches("skipped").count(), 2, "{out}");
 }
 
-#[test]
-fn shards_from_separate_hosts_merge_in_the_store() {
-    let Some(server) = s3() else { return };
+fn shards_from_separate_hosts_merge_in_the_store(store: Store) {
+    let Some(server) = store_server(store) else {
+        return;
+    };
     let case = Case::new(server, "shards");
     let url = case.url();
     // Three shard processes at once, each with its own cache (as on its own host).
@@ -528,3 +671,28 @@ fn shards_from_separate_hosts_merge_in_the_store() {
     // The merged shards are gone from the store.
     assert!(!case.objects().iter().any(|(r, _)| r.contains("/shards/")));
 }
+
+/// Each test against each store.
+macro_rules! on_every_store {
+    ($($name:ident),*) => {
+        mod s3 {
+            $(#[test]
+            fn $name() {
+                super::$name(super::Store::S3);
+            })*
+        }
+        mod azure {
+            $(#[test]
+            fn $name() {
+                super::$name(super::Store::Azure);
+            })*
+        }
+    };
+}
+
+on_every_store!(
+    a_pipeline_in_a_store_commits_skips_and_answers_sql,
+    a_kill_during_a_part_upload_or_the_manifest_put_loses_nothing,
+    a_second_run_is_refused_while_the_first_holds_the_lock,
+    shards_from_separate_hosts_merge_in_the_store
+);

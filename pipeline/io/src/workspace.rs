@@ -82,10 +82,13 @@ pub struct CommitToken {
     version: Option<object_store::UpdateVersion>,
 }
 
+/// The environment variable naming the folder of object-store workspaces' local caches.
+pub const CACHE_ENV: &str = "GRASP_CACHE_DIR";
+
 /// The local cache of a workspace URL: `$GRASP_CACHE_DIR`, else `$XDG_CACHE_HOME/grasp`, else
 /// `~/.cache/grasp`, then `workspaces/<hash of the URL>`.
 pub fn cache_dir_for(url: &str) -> PathBuf {
-    let base = std::env::var_os("GRASP_CACHE_DIR")
+    let base = std::env::var_os(CACHE_ENV)
         .map(PathBuf::from)
         .or_else(|| std::env::var_os("XDG_CACHE_HOME").map(|d| PathBuf::from(d).join("grasp")))
         .or_else(|| std::env::var_os("HOME").map(|d| PathBuf::from(d).join(".cache/grasp")))
@@ -142,7 +145,7 @@ impl Workspace {
     /// Whether anything was ever committed or run there.
     pub fn exists(&self) -> Result<bool, IoError> {
         match &self.remote {
-            Some(r) => Ok(!r.list("")?.is_empty()),
+            Some(r) => Ok(!r.list_dirs("")?.is_empty()),
             None => Ok(self.root.is_dir()),
         }
     }
@@ -422,5 +425,82 @@ impl Workspace {
                 .is_dir()
                 .then(|| self.runs_dir().display().to_string())),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_location_is_a_folder_a_file_url_or_a_store() {
+        let base = Path::new("/pipelines");
+        let ws = Workspace::open("runs/q", base).unwrap();
+        assert!(ws.remote().is_none());
+        assert_eq!(ws.root(), Path::new("/pipelines/runs/q"));
+        let ws = Workspace::open("file:///data/ws", base).unwrap();
+        assert!(ws.remote().is_none());
+        assert_eq!(ws.root(), Path::new("/data/ws"));
+        let ws = Workspace::open("s3://bucket/some/prefix", base).unwrap();
+        assert_eq!(ws.location(), "s3://bucket/some/prefix/");
+        let remote = ws.remote().unwrap();
+        assert_eq!(remote.store_url().as_str(), "s3://bucket/");
+        assert_eq!(
+            remote.url_of("stages/sim/MANIFEST.json"),
+            "s3://bucket/some/prefix/stages/sim/MANIFEST.json"
+        );
+        // The cache is per URL, under the cache folder.
+        assert!(
+            ws.root()
+                .ends_with(&blake3::hash(b"s3://bucket/some/prefix/").to_hex()[..16])
+        );
+        let e = Workspace::open("ftp://host/x", base);
+        assert!(
+            e.is_ok_and(|w| w.remote().is_none()),
+            "not a store scheme: a folder name"
+        );
+    }
+
+    #[test]
+    fn a_manifest_commit_in_a_store_checks_the_version_read_before() {
+        let dir = tempfile::tempdir().unwrap();
+        let url = url::Url::parse("memory://b/ws/").unwrap();
+        let ws = Workspace::with_remote(
+            Remote::with_store(url, Arc::new(object_store::memory::InMemory::new())),
+            dir.path(),
+        );
+        let m = |version: &str| Manifest {
+            stage: "sim".into(),
+            kind: "simulate".into(),
+            fingerprint: "f".into(),
+            version: version.into(),
+            params: serde_json::Value::Null,
+            inputs: BTreeMap::new(),
+            input_digests: BTreeMap::new(),
+            content_digest: None,
+            tables: BTreeMap::new(),
+            files: Vec::new(),
+            committed_at_us: 0,
+            engine_version: String::new(),
+            source_digest: None,
+        };
+        let (none, empty) = ws.read_manifest_versioned("sim").unwrap();
+        assert!(none.is_none());
+        ws.commit_manifest("sim", &m("v-1"), Some(&empty)).unwrap();
+        // A second writer that also saw no manifest loses.
+        let e = ws
+            .commit_manifest("sim", &m("v-2"), Some(&empty))
+            .unwrap_err();
+        assert!(matches!(e, IoError::Conflict { .. }), "{e}");
+        let (now, token) = ws.read_manifest_versioned("sim").unwrap();
+        assert_eq!(now.unwrap().version, "v-1");
+        ws.commit_manifest("sim", &m("v-3"), Some(&token)).unwrap();
+        // The token of v-1 is stale now.
+        let e = ws
+            .commit_manifest("sim", &m("v-4"), Some(&token))
+            .unwrap_err();
+        assert!(matches!(e, IoError::Conflict { .. }), "{e}");
+        assert_eq!(ws.read_manifest("sim").unwrap().unwrap().version, "v-3");
+        assert_eq!(ws.outputs().unwrap().len(), 1);
     }
 }

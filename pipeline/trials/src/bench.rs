@@ -479,6 +479,9 @@ impl ModelAgreement {
 /// outcomes (which model changes outcomes, and how many) and with the gripper's own exact
 /// outcomes (whether the shortcuts keep that model's outcomes). A control row (the first
 /// gripper, exact, starting 0.1 mm higher) gives the comparison's noise floor.
+/// The substep counts `bench_models` tries for an articulated gripper (its default: 50).
+const SUBSTEP_VARIANTS: [u32; 2] = [25, 10];
+
 pub fn bench_models(
     setup: &BenchSetup,
     grippers: &[(&str, Gripper)],
@@ -501,9 +504,28 @@ pub fn bench_models(
             .map(|s| TrialWorld::new(&s.snapshot, gripper, GripperDrive::default()))
             .collect();
         let mut own: Vec<bool> = Vec::new();
-        let mut variants = vec![("exact", exact), ("shortcuts", *base)];
+        let mut variants = vec![("exact".to_owned(), exact), ("shortcuts".to_owned(), *base)];
         if gi == 0 {
-            variants.insert(1, ("exact, 0.1 mm higher", control));
+            variants.insert(1, ("exact, 0.1 mm higher".to_owned(), control));
+        }
+        // Fewer, longer substeps for the articulated gripper: what they cost in outcomes.
+        if gripper.model() == crate::gripper::GripperModel::Articulated {
+            for k in SUBSTEP_VARIANTS {
+                variants.push((
+                    format!("exact, {k} substeps"),
+                    Protocol {
+                        substeps: Some(k),
+                        ..exact
+                    },
+                ));
+                variants.push((
+                    format!("shortcuts, {k} substeps"),
+                    Protocol {
+                        substeps: Some(k),
+                        ..*base
+                    },
+                ));
+            }
         }
         for (pname, protocol) in variants {
             let run = Timed::run(&work, |s, t| one(&settled[s], &worlds[s], t, &protocol));

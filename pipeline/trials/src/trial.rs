@@ -79,6 +79,14 @@ pub struct Protocol {
     /// sweeps (the joint impulses do not converge) and hold it with substeps.
     #[serde(default)]
     pub solver_mode: SolverMode,
+    /// TGS substeps per step when the solver runs `substeps` (so for the articulated gripper
+    /// by default): `null` (default) the world's `solver_iterations` (50) of one PGS iteration
+    /// each; a count k runs ⌈`solver_iterations` / k⌉ PGS iterations in each of k substeps, which
+    /// is cheaper per step (`grasp bench models` measures what it changes: 25 and 10 substeps
+    /// agree with 50 on 98 % of the realistic trials but lose about 11 % of the successes).
+    /// Left out of the params when null, so that fingerprints from before it stay valid.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub substeps: Option<u32>,
     /// Natural frequency of contact constraints during trials, Hz (default 240; rapier's
     /// default 30 lets the 10 N pads of 20 g sink about 14 mm into the object, since its
     /// soft contacts scale with the body's mass: a / ω²). `null` keeps the world's.
@@ -246,6 +254,12 @@ impl Protocol {
         {
             return Err("protocol: need approach_tip_height_m > z_limit_tip_m, positive speeds and non-negative thresholds".into());
         }
+        if self.substeps == Some(0) {
+            return Err(
+                "protocol: substeps must be at least 1 (null: the world's solver_iterations)"
+                    .into(),
+            );
+        }
         Ok(())
     }
 
@@ -409,8 +423,9 @@ impl TrialWorld {
                 ip.num_internal_pgs_iterations = n;
             }
             SolverMode::Substeps => {
-                ip.num_solver_iterations = n;
-                ip.num_internal_pgs_iterations = 1;
+                let k = pr.substeps.map_or(n, |k| (k as usize).clamp(1, n.max(1)));
+                ip.num_solver_iterations = k;
+                ip.num_internal_pgs_iterations = n.div_ceil(k);
             }
         }
         if let Some(hz) = pr.contact_natural_frequency_hz {

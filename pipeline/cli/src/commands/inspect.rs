@@ -34,7 +34,7 @@ fn resolve(args: &InspectArgs) -> Result<(PathBuf, TableDef)> {
         })?;
         return Ok((path, table));
     }
-    let ws = grasp_io::Workspace::open(&args.workspace, std::path::Path::new("."))?;
+    let ws = grasp_io::Workspace::open(&args.workspace, std::path::Path::new(""))?;
     let (stage, table) = match args.table.split_once('.') {
         Some((s, t)) => (Some(s), t),
         None => (None, args.table.as_str()),

@@ -30,7 +30,7 @@ pub struct RunArgs {
     /// Use this workspace instead of the pipeline's `workspace:`: a folder, or an object-store
     /// URL (`s3://bucket/prefix`, `gs://…`, `az://…`; credentials and endpoint from the
     /// store's environment variables, e.g. `AWS_ENDPOINT`).
-    #[arg(short, long, value_name = "DIR|URL", env = "GRASP_WORKSPACE")]
+    #[arg(short, long, value_name = "DIR|URL", env = crate::env_vars::GRASP_WORKSPACE)]
     pub workspace: Option<String>,
 }
 
@@ -43,7 +43,7 @@ pub struct StatusArgs {
     /// The pipeline file (YAML).
     pub pipeline: PathBuf,
     /// Use this workspace instead of the pipeline's `workspace:` (a folder or a URL).
-    #[arg(short, long, value_name = "DIR|URL", env = "GRASP_WORKSPACE")]
+    #[arg(short, long, value_name = "DIR|URL", env = crate::env_vars::GRASP_WORKSPACE)]
     pub workspace: Option<String>,
 }
 

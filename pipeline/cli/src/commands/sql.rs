@@ -65,7 +65,7 @@ pub fn sql(args: &SqlArgs) -> Result<()> {
         (None, None) => unreachable!("clap requires one"),
     };
     let query = substitute(&text, &args.param)?;
-    let workspace = grasp_io::Workspace::open(&args.workspace, std::path::Path::new("."))?;
+    let workspace = grasp_io::Workspace::open(&args.workspace, std::path::Path::new(""))?;
     if !workspace.exists()? {
         bail!(
             "workspace {} does not exist (run a pipeline first, or pass --workspace)",
