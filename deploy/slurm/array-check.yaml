@@ -1,4 +1,4 @@
-# The small pipeline of deploy/slurm/test-array.sh (the same as pipeline/cli/tests/shards.rs):
+# The small pipeline of deploy/slurm/test-array.sh, pipeline/cli/tests/shards.rs and object_store.rs:
 # 4 simulated scenes labelled by 3 gripper trials each. Both stages are shardable; the script
 # copies this file into a fresh folder, so `ws` is a new workspace beside the copy.
 workspace: ws

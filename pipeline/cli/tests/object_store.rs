@@ -18,23 +18,9 @@ use grasp_io::Workspace;
 use grasp_io::remote::Remote;
 use grasp_schema::{GraspRecord, SceneRecord};
 
-const PIPELINE: &str = "workspace: ws
-stages:
-  sim:
-    kind: simulate
-    params:
-      scenes: 4
-      seed: 5
-      ground: { type: plane }
-      rocks: null
-      settle: { min_steps: 480, max_steps: 480 }
-      camera: { intrinsics: { custom: { width_px: 160, height_px: 120, fx: 103.92, fy: 103.92, cx: 79.5, cy: 59.5 } } }
-      lighting: { shadow_map_px: 0 }
-  label:
-    kind: label
-    inputs: [sim]
-    params: { sampling: { trials_per_scene: 3 }, seed: 2, threads: 1 }
-";
+/// The small pipeline of the scheduler checks (4 scenes, 3 trials each; both stages shardable),
+/// the one `deploy/slurm/test-array.sh` runs under a real Slurm.
+const PIPELINE: &str = include_str!("../../../deploy/slurm/array-check.yaml");
 
 /// The object stores the tests run against: S3 (moto's server) and Azure Blob Storage
 /// (Azurite, Microsoft's emulator).

@@ -10,23 +10,9 @@ use std::process::Command;
 
 use grasp_schema::{GraspRecord, SceneRecord};
 
-const PIPELINE: &str = "workspace: ws
-stages:
-  sim:
-    kind: simulate
-    params:
-      scenes: 4
-      seed: 5
-      ground: { type: plane }
-      rocks: null
-      settle: { min_steps: 480, max_steps: 480 }
-      camera: { intrinsics: { custom: { width_px: 160, height_px: 120, fx: 103.92, fy: 103.92, cx: 79.5, cy: 59.5 } } }
-      lighting: { shadow_map_px: 0 }
-  label:
-    kind: label
-    inputs: [sim]
-    params: { sampling: { trials_per_scene: 3 }, seed: 2, threads: 1 }
-";
+/// The small pipeline of the scheduler checks (4 scenes, 3 trials each; both stages shardable),
+/// the one `deploy/slurm/test-array.sh` runs under a real Slurm.
+const PIPELINE: &str = include_str!("../../../deploy/slurm/array-check.yaml");
 
 fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")

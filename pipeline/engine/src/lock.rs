@@ -77,7 +77,7 @@ fn lock_local(workspace: &Workspace, shared: bool) -> Result<fs::File, EngineErr
 /// store too: prefixes of versions no manifest names, which only an exclusive run may judge).
 pub(crate) fn clean_leftovers(plan: &Plan) -> Result<(), EngineError> {
     let ws = &plan.workspace;
-    if ws.remote().is_some() {
+    if let Some(remote) = ws.remote() {
         for stage in &plan.stages {
             let current = ws.read_manifest(&stage.output)?.map(|m| m.version);
             for v in ws.stored_versions(&stage.output)? {
@@ -86,12 +86,10 @@ pub(crate) fn clean_leftovers(plan: &Plan) -> Result<(), EngineError> {
                     ws.unpublish_dir(&ws.output_dir(&stage.output).join(&v))?;
                 }
             }
-            if let Some(remote) = ws.remote() {
-                remote.prune_shards(
-                    &format!("stages/{}/shards", stage.output),
-                    &stage.fingerprint,
-                )?;
-            }
+            remote.prune_shards(
+                &format!("stages/{}/shards", stage.output),
+                &stage.fingerprint,
+            )?;
         }
     }
     let staging = ws.staging_dir();

@@ -76,7 +76,7 @@ impl Plan {
     ) -> Result<Plan, EngineError> {
         let mut file = SpecFile::read(path)?;
         if let Some(w) = workspace {
-            let is_path = !w.contains("://");
+            let is_path = !grasp_io::remote::is_store_url(w) && !w.starts_with("file://");
             file.spec.workspace = match std::env::current_dir() {
                 Ok(cwd) if is_path => cwd.join(w),
                 _ => PathBuf::from(w),

@@ -241,29 +241,27 @@ pub fn run(plan: &Plan, options: &RunOptions) -> Result<RunSummary, EngineError>
                 };
                 if let Some(outcome) = decision {
                     pending.remove(i);
+                    // Read once (in a store, each read is a request).
+                    let rows = plan
+                        .workspace
+                        .read_manifest(&stage.output)?
+                        .map(|m| m.tables);
                     if outcome == StageOutcome::Skipped && !options.dry_run {
-                        let m = plan
-                            .workspace
-                            .read_manifest(&stage.output)?
-                            .expect("fresh means committed");
+                        let tables = rows.as_ref().expect("fresh means committed");
                         record_lineage(
                             plan,
                             stage,
                             &run_id,
                             "skipped",
                             None,
-                            &m.tables,
+                            tables,
                             now_us(),
                             now_us(),
                             None,
                             &lineage,
                         )?;
                     }
-                    let rows = plan
-                        .workspace
-                        .read_manifest(&stage.output)?
-                        .map(|m| m.tables)
-                        .unwrap_or_default();
+                    let rows = rows.unwrap_or_default();
                     reports.insert(
                         stage.name.clone(),
                         StageReport {
@@ -563,29 +561,25 @@ fn execute_inner(
         source_digest: stage.source_digest.clone(),
     };
     if let Err(e) = ws.commit_manifest(&stage.output, &manifest, Some(&token)) {
-        let _ = fs::remove_dir_all(&final_dir);
-        let _ = ws.unpublish_dir(&final_dir);
+        let _ = ws.remove_dir(&final_dir);
         return Err(Box::new(e));
     }
     ctx.info(format!("committed {version}: {tables:?}"));
     // The old version is garbage now.
     if let Some(old) = old
         && old.version != version
+        && let Err(e) = ws.remove_dir(&out_dir.join(&old.version))
     {
-        let _ = fs::remove_dir_all(out_dir.join(&old.version));
-        if let Err(e) = ws.unpublish_dir(&out_dir.join(&old.version)) {
-            ctx.warn(format!(
-                "removing old version {}: {}",
-                old.version,
-                chain(&e)
-            ));
-        }
+        ctx.warn(format!(
+            "removing old version {}: {}",
+            old.version,
+            chain(&e)
+        ));
     }
-    if shards_root.exists() {
-        let _ = fs::remove_dir_all(out_dir.join("shards"));
-        if let Err(e) = ws.unpublish_dir(&out_dir.join("shards")) {
-            ctx.warn(format!("removing merged shards: {}", chain(&e)));
-        }
+    if shards_root.exists()
+        && let Err(e) = ws.remove_dir(&out_dir.join("shards"))
+    {
+        ctx.warn(format!("removing merged shards: {}", chain(&e)));
     }
     Ok((tables, false))
 }

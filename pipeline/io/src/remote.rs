@@ -358,6 +358,12 @@ impl Remote {
 
     /// The names of the folders directly under `rel/`, sorted.
     pub fn list_dirs(&self, rel: &str) -> Result<Vec<String>, IoError> {
+        Ok(self.list_level(rel)?.0)
+    }
+
+    /// The folders directly under `rel/` (names) and the objects directly there (paths
+    /// relative to the workspace), each sorted: one delimited listing, nothing deeper.
+    fn list_level(&self, rel: &str) -> Result<(Vec<String>, Vec<String>), IoError> {
         let (store, path, url) = (self.store(), self.path(rel), self.url_of(rel));
         let listed = block_on(async move {
             store
@@ -365,13 +371,19 @@ impl Remote {
                 .await
                 .map_err(store_err("listing", &url))
         })?;
-        let mut out: Vec<String> = listed
+        let mut dirs: Vec<String> = listed
             .common_prefixes
             .iter()
             .filter_map(|p| p.filename().map(str::to_owned))
             .collect();
-        out.sort();
-        Ok(out)
+        let mut files: Vec<String> = listed
+            .objects
+            .iter()
+            .map(|m| self.rel_of(&m.location))
+            .collect();
+        dirs.sort();
+        files.sort();
+        Ok((dirs, files))
     }
 
     /// Deletes every object under `rel/`.
@@ -600,11 +612,11 @@ impl Remote {
     /// local folder `dest/<i>-of-<n>/`; returns the shard folder names found.
     pub fn fetch_shards(&self, root_rel: &str, dest: &Path) -> Result<BTreeSet<String>, IoError> {
         let mut names = BTreeSet::new();
-        for obj in self.list(root_rel)? {
+        // The markers sit beside the shard folders: one level, not every shard's files.
+        for obj in self.list_level(root_rel)?.1 {
             let Some(name) = obj
                 .strip_prefix(&format!("{root_rel}/"))
                 .and_then(|n| n.strip_suffix(".json"))
-                .filter(|n| !n.contains('/'))
             else {
                 continue;
             };

@@ -312,6 +312,13 @@ impl Workspace {
         Ok(())
     }
 
+    /// Removes a folder under the root: the local copy (whatever is left of it: a missing or
+    /// half-removed folder is not an error), then the store's (whose error is returned).
+    pub fn remove_dir(&self, dir: &Path) -> Result<(), IoError> {
+        let _ = std::fs::remove_dir_all(dir);
+        self.unpublish_dir(dir)
+    }
+
     /// Deletes a folder under the root from the store (nothing to do for a local workspace).
     pub fn unpublish_dir(&self, dir: &Path) -> Result<(), IoError> {
         match &self.remote {
