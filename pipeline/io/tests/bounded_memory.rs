@@ -1,6 +1,8 @@
-//! A 10,000-scene image table is written with bounded memory (peak RSS under 1 GiB) although
-//! the data written is larger than that. Its own test binary, so no other test shares the
-//! process's peak-RSS counter.
+//! An image table is written with bounded memory: peak RSS stays under 96 MiB (a few row groups)
+//! while 350 MB are written, held by the writer's row-group and part limits. The limits are scaled down (16 MiB row groups,
+//! 96 MiB parts) so that 350 MB shows what the defaults (64 MiB, 512 MiB) do for gigabytes without
+//! filling a CI disk: writing 1.2 GB here once ran a CI machine out of space. Its own test binary,
+//! so no other test shares the process's peak-RSS counter.
 
 use grasp_io::{TableWriter, WriteOptions, row_count};
 use grasp_schema::{Image, SceneRecord, Table};
@@ -13,11 +15,16 @@ fn peak_rss_bytes() -> Option<u64> {
 }
 
 #[test]
-fn ten_thousand_scenes_stream_under_one_gib() {
-    const SCENES: u32 = 10_000;
-    const PAYLOAD: usize = 120 << 10; // 120 KiB per image: 1.2 GB in all.
+fn image_tables_stream_in_bounded_memory() {
+    const SCENES: u32 = 3_000;
+    const PAYLOAD: usize = 120 << 10; // 120 KiB per image: 369 MB in all.
     let dir = tempfile::tempdir().unwrap();
-    let mut w = TableWriter::create(dir.path(), Table::Scenes, WriteOptions::default()).unwrap();
+    let options = WriteOptions {
+        row_group_bytes: 16 << 20,
+        part_bytes: 96 << 20,
+        ..WriteOptions::default()
+    };
+    let mut w = TableWriter::create(dir.path(), Table::Scenes, options).unwrap();
     let mut state = 0x9E37_79B9_7F4A_7C15u64;
     for i in 0..SCENES {
         // Incompressible bytes, so compression cannot hide a buffering bug.
@@ -41,12 +48,12 @@ fn ten_thousand_scenes_stream_under_one_gib() {
     let summary = w.finish().unwrap();
     assert_eq!(summary.rows, u64::from(SCENES));
     assert!(
-        summary.parts.len() >= 2,
-        "1.2 GB should span several 512 MiB parts"
+        summary.parts.len() >= 3,
+        "369 MB should span several 96 MiB parts"
     );
     assert_eq!(row_count(dir.path()).unwrap(), u64::from(SCENES));
     if let Some(peak) = peak_rss_bytes() {
-        assert!(peak < 1 << 30, "peak RSS {} MiB", peak >> 20);
+        assert!(peak < 96 << 20, "peak RSS {} MiB", peak >> 20);
         eprintln!(
             "peak RSS {} MiB for {} MB written",
             peak >> 20,
