@@ -143,7 +143,9 @@ def main():
                 p.stepSimulation(physicsClientId=c)
                 if p.getContactPoints(bodyA=grip, physicsClientId=c):
                     break
-                if zb - tip <= B.Z_LIMIT_TIP:
+                # `reach_m`: how far the closing fingertips still swing down (the trial list's
+                # z_limit_tips: closing); 0 holds the limit for the open tips, the reference's.
+                if zb - tip - t.get("reach_m", 0.0) <= B.Z_LIMIT_TIP:
                     break
             drive(hdr["theta_closed"])
             if a.verbose:
@@ -171,8 +173,10 @@ def main():
             touch = [bool(p.getContactPoints(bodyA=grip, bodyB=tube, linkIndexA=k, physicsClientId=c))
                      for k in pads]
             ok = (tz - z0 >= B.SUCCESS_MIN_LIFT) and all(touch)
-            rows.append(dict(scene=sc["scene"], pybullet=ok, pybullet_lift=tz - z0,
-                             pads=bool(t["pads_success"]), articulated=bool(t["articulated_success"])))
+            row = dict(scene=sc["scene"], pybullet=ok, pybullet_lift=tz - z0)
+            # Every model the trial list carries an outcome of (`<model>_success`).
+            row.update({k[:-len("_success")]: bool(v) for k, v in t.items() if k.endswith("_success")})
+            rows.append(row)
         t_trials += time.perf_counter() - t0
     p.disconnect(c)
     n = max(1, len(rows))
@@ -180,13 +184,16 @@ def main():
     def agree(k1, k2):
         return sum(1 for r in rows if r[k1] == r[k2]) / n
 
-    res = dict(trials=len(rows), pybullet_success=sum(r["pybullet"] for r in rows) / n,
-               pads_success=sum(r["pads"] for r in rows) / n,
-               articulated_success=sum(r["articulated"] for r in rows) / n,
-               pads_vs_pybullet=agree("pads", "pybullet"),
-               articulated_vs_pybullet=agree("articulated", "pybullet"),
-               pads_vs_articulated=agree("pads", "articulated"),
-               pybullet_trials_per_s=len(rows) / max(t_trials, 1e-9))
+    models = [k for k in (rows[0] if rows else {}) if k not in ("scene", "pybullet", "pybullet_lift")]
+    res = dict(trials=len(rows), pybullet_success=sum(r["pybullet"] for r in rows) / n)
+    for m in models:
+        res[f"{m}_success"] = sum(r[m] for r in rows) / n
+        res[f"{m}_vs_pybullet"] = agree(m, "pybullet")
+        # PyBullet's successes this model also finds.
+        res[f"{m}_finds_pybullet_successes"] = sum(1 for r in rows if r[m] and r["pybullet"])
+    if "pads" in models and "articulated" in models:
+        res["pads_vs_articulated"] = agree("pads", "articulated")
+    res["pybullet_trials_per_s"] = len(rows) / max(t_trials, 1e-9)
     print(json.dumps(res))
     if a.out:
         json.dump(dict(summary=res, rows=rows), open(a.out, "w"), indent=1)

@@ -1,8 +1,13 @@
 //! Writes a trial list for the Robotiq 2F-85 (settled reference scenes, random grasps) with
-//! our outcomes for both gripper models (`pads`, `articulated`; exact protocol) as JSON, for
+//! our outcomes for both gripper models (`pads`, `articulated` with its impulse-joint loops,
+//! and the articulated multibody with 50 and 4 substeps; exact protocol) as JSON, for
 //! `benches/replay_pybullet_robotiq.py` to replay with PyBullet driving the same URDF.
 //!
-//! `cargo run --release -p grasp-trials --example agreement_export_robotiq -- OUT.json [scenes] [trials] [antipodal]`
+//! `cargo run --release -p grasp-trials --example agreement_export_robotiq -- OUT.json [scenes] [trials] [reference|antipodal] [open|closing]`
+//!
+//! The last argument is the protocol's `z_limit_tips` (default `open`, the reference's); each
+//! trial carries `reach_m`, how far its closing fingertips still swing down, for the replay to
+//! hold its z-limit the same way.
 //!
 //! The header carries what PyBullet needs to run the same command: where the URDF's base
 //! link sits in our palm frame, the palm-to-fingertip offset, the actuated angle of each
@@ -17,10 +22,10 @@ use rayon::prelude::*;
 use grasp_sim::objects::{TubeDims, tube_model};
 use grasp_sim::scene::{SceneSpec, generate_scene};
 use grasp_sim::terrain::TerrainSource;
-use grasp_trials::gripper::{GripperDrive, GripperModel, GripperSpec};
+use grasp_trials::gripper::{Gripper, GripperDrive, GripperModel, GripperSpec, LinkageJoints};
 use grasp_trials::label::{Sampling, label_scene};
 use grasp_trials::linkage::JointRole;
-use grasp_trials::trial::{Protocol, TrialWorld};
+use grasp_trials::trial::{Protocol, TrialWorld, ZLimitTips};
 
 fn main() {
     let mut args = std::env::args().skip(1);
@@ -34,6 +39,10 @@ fn main() {
         Some("antipodal") => grasp_trials::label::SamplerKind::Antipodal,
         _ => grasp_trials::label::SamplerKind::Reference,
     };
+    let z_limit_tips = match args.next().as_deref() {
+        Some("closing") => ZLimitTips::Closing,
+        _ => ZLimitTips::Open,
+    };
     let urdf = grasp_io::sample_data::find("gripper/pick-place-robot/urdf/robotiq_2f_85.urdf")
         .expect("the sample data (../shared/data or GRASP_SAMPLE_DATA)");
     let spec = GripperSpec::Urdf(urdf.clone());
@@ -42,6 +51,10 @@ fn main() {
     let art = spec
         .build(dot, GripperModel::Articulated)
         .expect("articulated");
+    let mb = Gripper {
+        linkage_joints: LinkageJoints::Multibody,
+        ..art.clone()
+    };
     let lk = art.linkage.clone().expect("a linkage");
     let act = lk
         .joints
@@ -76,7 +89,14 @@ fn main() {
         sampler,
         ..Sampling::default()
     };
-    let exact = Protocol::default().exact();
+    let exact = Protocol {
+        z_limit_tips,
+        ..Protocol::default().exact()
+    };
+    let exact4 = Protocol {
+        substeps: Some(4),
+        ..exact
+    };
     let rows: Vec<String> = (0..scenes)
         .into_par_iter()
         .filter_map(|i| {
@@ -85,6 +105,10 @@ fn main() {
             let twa = TrialWorld::new(&s.snapshot, &art, drive);
             let tp = label_scene(&s, &twp, &sampling, &exact, 9, None);
             let ta = label_scene(&s, &twa, &sampling, &exact, 9, None);
+            let twm = TrialWorld::new(&s.snapshot, &mb, drive);
+            let tm = label_scene(&s, &twm, &sampling, &exact, 9, None);
+
+            let tm4 = label_scene(&s, &twm, &sampling, &exact4, 9, None);
             let (p, q) = s.world.object_pose(0);
             let mut j = String::new();
             write!(
@@ -93,7 +117,7 @@ fn main() {
                 p.x, p.y, p.z, q.x, q.y, q.z, q.w
             )
             .unwrap();
-            for (k, (a, b)) in tp.iter().zip(&ta).enumerate() {
+            for (k, (((a, b), m), m4)) in tp.iter().zip(&ta).zip(&tm).zip(&tm4).enumerate() {
                 assert_eq!(a.command, b.command, "the same draws for both models");
                 if k > 0 {
                     j.push_str(", ");
@@ -101,9 +125,13 @@ fn main() {
                 let s_open = lk.s_for_opening(a.command.opening_m);
                 let theta = lk.joint_values(s_open)[act];
                 let tip = art.geometry.tip_offset_m + lk.pad_drop_at_m(s_open);
+                let reach = match z_limit_tips {
+                    ZLimitTips::Open => 0.0,
+                    ZLimitTips::Closing => lk.further_drop_m(s_open),
+                };
                 write!(
                     j,
-                    "{{\"x\": {}, \"y\": {}, \"yaw\": {}, \"w\": {}, \"theta\": {theta}, \"tip_offset_m\": {tip}, \"pads_success\": {}, \"pads_lift\": {}, \"articulated_success\": {}, \"articulated_lift\": {}}}",
+                    "{{\"x\": {}, \"y\": {}, \"yaw\": {}, \"w\": {}, \"theta\": {theta}, \"tip_offset_m\": {tip}, \"reach_m\": {reach}, \"pads_success\": {}, \"pads_lift\": {}, \"articulated_success\": {}, \"articulated_lift\": {}, \"multibody_success\": {}, \"multibody4_success\": {}}}",
                     a.command.x_m,
                     a.command.y_m,
                     a.command.yaw_rad,
@@ -111,7 +139,9 @@ fn main() {
                     a.outcome.success,
                     a.outcome.lifted_height_m,
                     b.outcome.success,
-                    b.outcome.lifted_height_m
+                    b.outcome.lifted_height_m,
+                    m.outcome.success,
+                    m4.outcome.success
                 )
                 .unwrap();
             }

@@ -20,7 +20,9 @@ use grasp_sim::objects::{
 use grasp_sim::scene::{SceneSpec, SimScene, generate_scene};
 use grasp_sim::terrain::TerrainSource;
 
-use crate::gripper::{Gripper, GripperDrive, GripperGeometry, GripperModel, GripperSpec};
+use crate::gripper::{
+    Gripper, GripperDrive, GripperGeometry, GripperModel, GripperSpec, LinkageJoints,
+};
 use crate::label::{Sampling, image_to_world, mask_bbox, sample_grasp, trial_seed};
 use crate::trial::{Protocol, TrialWorld};
 
@@ -74,8 +76,10 @@ pub enum BenchGripper {
     Box,
     /// The Robotiq 2F-85 URDF mapped to two pads.
     RobotiqPads,
-    /// The Robotiq 2F-85 URDF's own linkage.
+    /// The Robotiq 2F-85 URDF's own linkage, its loops pinned by impulse joints.
     RobotiqArticulated,
+    /// The Robotiq 2F-85 URDF's own linkage as one reduced-coordinate multibody.
+    RobotiqMultibody,
 }
 
 impl BenchSetup {
@@ -138,6 +142,15 @@ impl BenchSetup {
                 urdf.build(Path::new("."), GripperModel::Articulated)
                     .map_err(|e| err(e.to_string()))?,
                 "realistic (DEM, 6 rocks, tube + banana, 2F-85 articulated)",
+            ),
+            BenchGripper::RobotiqMultibody => (
+                Gripper {
+                    linkage_joints: LinkageJoints::Multibody,
+                    ..urdf
+                        .build(Path::new("."), GripperModel::Articulated)
+                        .map_err(|e| err(e.to_string()))?
+                },
+                "realistic (DEM, 6 rocks, tube + banana, 2F-85 articulated multibody)",
             ),
         };
         Ok(BenchSetup {
@@ -473,14 +486,17 @@ impl ModelAgreement {
     }
 }
 
+/// The substep counts `bench_models` tries for the articulated multibody beside its default
+/// ([`crate::trial::MULTIBODY_SUBSTEPS`], 4).
+/// For the impulse-loop linkage (the articulated model's first realization) 25 and 10 were measured and rejected (10: −11 % successes).
+const SUBSTEP_VARIANTS: [u32; 2] = [10, 2];
+
 /// Runs the same random trials (`trials_per_scene` on each of `scenes_n` scenes of `setup`;
 /// its own gripper is not used) with each of `grippers`, each with the exact protocol and
 /// with `base` (the shortcuts), and counts agreements: with the first gripper's exact
 /// outcomes (which model changes outcomes, and how many) and with the gripper's own exact
 /// outcomes (whether the shortcuts keep that model's outcomes). A control row (the first
 /// gripper, exact, starting 0.1 mm higher) gives the comparison's noise floor.
-/// The substep counts `bench_models` tries for an articulated gripper (its default: 50).
-const SUBSTEP_VARIANTS: [u32; 2] = [25, 10];
 
 pub fn bench_models(
     setup: &BenchSetup,
@@ -509,7 +525,7 @@ pub fn bench_models(
             variants.insert(1, ("exact, 0.1 mm higher".to_owned(), control));
         }
         // Fewer, longer substeps for the articulated gripper: what they cost in outcomes.
-        if gripper.model() == crate::gripper::GripperModel::Articulated {
+        if gripper.linkage.is_some() && gripper.linkage_joints == LinkageJoints::Multibody {
             for k in SUBSTEP_VARIANTS {
                 variants.push((
                     format!("exact, {k} substeps"),

@@ -21,8 +21,8 @@ use rapier3d::math::Pose;
 use rapier3d::prelude::{
     ActiveCollisionTypes, CoefficientCombineRule, ColliderBuilder, ColliderHandle,
     GenericJointBuilder, Group, ImpulseJointHandle, InteractionGroups, InteractionTestMode,
-    JointAxesMask, JointAxis, MassProperties, MotorModel, PhysicsWorld, RigidBodyBuilder,
-    RigidBodyHandle,
+    JointAxesMask, JointAxis, MassProperties, MotorModel, Multibody, MultibodyDofCoupling,
+    MultibodyJointSet, PhysicsWorld, RigidBodyBuilder, RigidBodyHandle,
 };
 use serde::{Deserialize, Serialize};
 
@@ -426,6 +426,37 @@ impl GripperModel {
 pub struct Gripper {
     pub geometry: GripperGeometry,
     pub linkage: Option<Arc<Linkage>>,
+    /// How rapier simulates the linkage (the articulated model only).
+    pub linkage_joints: LinkageJoints,
+}
+
+/// How the articulated model's joints are simulated in rapier. Chosen by measurement on
+/// 2,048 random reference trials replayed in PyBullet driving the same URDF
+/// (`examples/agreement_export_robotiq.rs`, z-limit for the closing fingertips): PyBullet
+/// lifts 22.8 %; `ImpulseLoops` 23.0 %, agreeing on 95.6 % (finding 424 of PyBullet's 466
+/// successes); `Multibody` 17.6 % at 50 substeps and 16.2 % at 4, agreeing on 92.5 % and
+/// 91.6 % (337 and 312). The multibody is 2.0× faster on the realistic scenes (27.4 against
+/// 13.8 trials/s exact, 4 substeps against the impulse joints' 50; `grasp bench models`), but
+/// its grasps hold less: a tube taken near one end
+/// pivots out between its pads where both other engines carry it. Two differences were seen:
+/// rapier 0.36 solves multibody contacts with per-point Coulomb friction only, while its
+/// rigid-body contacts (the impulse model's links) add a twist constraint per manifold, which
+/// resists exactly that pivot; and the exact couplings press the pads 1 mm into the tube where
+/// the impulse joints yield 2.5 mm. So the impulse joints are the default
+/// and the multibody is kept for the bench (`grasp bench models`) until it holds as well.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum LinkageJoints {
+    /// Every link a free rigid body: the tree's joints and the loops' pins as impulse joints,
+    /// the sides geared through their motors.
+    #[default]
+    ImpulseLoops,
+    /// One reduced-coordinate multibody (rapier's Featherstone articulation): the tree's
+    /// joints exact by construction, every mimic joint a coupling of its coordinate to the
+    /// actuated joint's (`q = multiplier·q_actuated + offset`, as PyBullet's gear
+    /// constraints), which also keeps the four-bar loops closed; the palm is the free root,
+    /// heavy and its velocity prescribed every step, so the links' velocities carry its
+    /// motion. Runs [`crate::trial::MULTIBODY_SUBSTEPS`] substeps by default.
+    Multibody,
 }
 
 impl From<&Gripper> for Gripper {
@@ -439,6 +470,7 @@ impl From<GripperGeometry> for Gripper {
         Gripper {
             geometry,
             linkage: None,
+            linkage_joints: LinkageJoints::default(),
         }
     }
 }
@@ -474,6 +506,7 @@ impl GripperSpec {
                         ..geometry
                     },
                     linkage: Some(Arc::new(lk)),
+                    linkage_joints: LinkageJoints::default(),
                 })
             }
         }
@@ -489,10 +522,19 @@ enum Drive {
     Linkage {
         linkage: Arc<Linkage>,
         bodies: Vec<RigidBodyHandle>,
-        joints: Vec<ImpulseJointHandle>,
+        joints: JointHandles,
         /// Joint frames in the parent and the child body (x along the joint axis).
         frames: Vec<(Pose, Pose)>,
     },
+}
+
+/// The articulated model's joints in the world (see [`LinkageJoints`]).
+#[derive(Debug, Clone)]
+enum JointHandles {
+    /// One impulse joint per linkage joint (same order).
+    Impulse(Vec<ImpulseJointHandle>),
+    /// The multibody: every linkage joint is the joint of its child body's link.
+    Multibody,
 }
 
 /// The gripper's handles in a world.
@@ -548,6 +590,103 @@ fn joint_coordinate(parent: &Pose, child: &Pose, frames: &(Pose, Pose), kind: Jo
     }
 }
 
+/// Index of a one-axis joint's coordinate in rapier's multibody coordinates (translation
+/// along x, rotation about x: the joint frames put the axis on x).
+fn coordinate_axis(kind: JointKind) -> usize {
+    match kind {
+        JointKind::Prismatic => 0,
+        JointKind::Revolute => 3,
+    }
+}
+
+/// The multibody `body` is a link of, and that link's id in it.
+fn multibody_of<'a>(
+    joints: &'a mut MultibodyJointSet,
+    body: RigidBodyHandle,
+) -> Option<(&'a mut Multibody, usize)> {
+    let link = *joints.rigid_body_link(body)?;
+    Some((joints.get_multibody_mut(link.multibody)?, link.id))
+}
+
+/// Mass and inertia of the articulated multibody's palm. Its root is free: rapier 0.36's
+/// kinematic multibody joints break the joint limits, motors and couplings of the other links
+/// (their constraints solve against a mass matrix that leaves the kinematic degrees of
+/// freedom out: "LU solve matrix dimension mismatch"), and a kinematic root body passes no
+/// velocity to its links, so pads moved that way carry nothing. A palm this heavy, its velocity
+/// prescribed every step, moves as commanded (within 0.1 mm) whatever the 7–40 g links and the
+/// object push back; 1,000 kg made the f32 mass matrix too ill-conditioned to solve, 1 kg let
+/// the contacts lift the palm 0.4 mm.
+const MULTIBODY_PALM_KG: f32 = 50.0;
+const MULTIBODY_PALM_KGM2: f32 = 0.2;
+
+/// Sets the multibody's palm (its free root) moving to `position_m` with yaw `yaw_rad` over
+/// the next step; the links' velocities then carry the palm's motion into their contacts.
+fn move_multibody_palm(
+    world: &mut PhysicsWorld,
+    palm: RigidBodyHandle,
+    position_m: Vec3,
+    yaw_rad: f32,
+) {
+    let dt = world.integration_parameters.dt;
+    let Some(rb) = world.bodies.get(palm) else {
+        return;
+    };
+    let lin = (position_m - rb.translation()) / dt;
+    let ang = (Quat::from_rotation_z(yaw_rad) * rb.rotation().inverse()).to_scaled_axis() / dt;
+    if let Some((mb, id)) = multibody_of(&mut world.multibody_joints, palm)
+        && let Some(aid) = mb.link(id).map(|l| l.assembly_id())
+    {
+        let mut v = mb.generalized_velocity_mut();
+        for i in 0..3 {
+            v[aid + i] = lin[i];
+            v[aid + 3 + i] = ang[i];
+        }
+    }
+}
+
+/// Poses the multibody: the palm at `position_m` with yaw `yaw_rad`, every linkage joint at
+/// `q` (in [`Linkage::joints`] order, each the joint of `bodies[child]`'s link), at rest.
+fn pose_multibody(
+    world: &mut PhysicsWorld,
+    palm: RigidBodyHandle,
+    linkage: &Linkage,
+    bodies: &[RigidBodyHandle],
+    position_m: Vec3,
+    yaw_rad: f32,
+    q: &[f64],
+) {
+    if let Some(rb) = world.bodies.get_mut(palm) {
+        rb.set_position(
+            Pose::from_parts(position_m, Quat::from_rotation_z(yaw_rad)),
+            true,
+        );
+    }
+    let ids: Vec<Option<usize>> = linkage
+        .joints
+        .iter()
+        .map(|j| {
+            world
+                .multibody_joints
+                .rigid_body_link(bodies[j.child])
+                .map(|l| l.id)
+        })
+        .collect();
+    let Some((mb, _)) = multibody_of(&mut world.multibody_joints, palm) else {
+        return;
+    };
+    let mut disp = vec![0.0f32; mb.ndofs()];
+    for ((j, q), id) in linkage.joints.iter().zip(q).zip(&ids) {
+        if let Some(link) = id.and_then(|id| mb.link(id)) {
+            disp[link.assembly_id()] = *q as f32 - link.joint().coords()[coordinate_axis(j.kind)];
+        }
+    }
+    mb.apply_displacements(&disp);
+    mb.generalized_velocity_mut().fill(0.0);
+    // The root (free) takes the palm's pose.
+    mb.forward_kinematics(&world.bodies, true);
+    mb.update_rigid_bodies(&mut world.bodies, false);
+}
+
 impl GripperBodies {
     /// Adds the gripper to `world` at `position_m` with yaw `yaw_rad`, fingers at
     /// `opening_m`.
@@ -572,6 +711,7 @@ impl GripperBodies {
                 world,
                 gripper.geometry,
                 lk,
+                gripper.linkage_joints,
                 drive,
                 position_m,
                 yaw_rad,
@@ -675,13 +815,28 @@ impl GripperBodies {
         world: &mut PhysicsWorld,
         geometry: GripperGeometry,
         lk: &Arc<Linkage>,
+        solver: LinkageJoints,
         drive: GripperDrive,
         position_m: Vec3,
         yaw_rad: f32,
         opening_m: f32,
     ) -> GripperBodies {
+        let multibody = solver == LinkageJoints::Multibody;
         let palm_pose = Pose::from_parts(position_m, Quat::from_rotation_z(yaw_rad));
-        let palm = world.insert_body(RigidBodyBuilder::kinematic_position_based().pose(palm_pose));
+        let palm = world.insert_body(if multibody {
+            // The multibody's free root, its velocity prescribed (see MULTIBODY_PALM_KG).
+            RigidBodyBuilder::dynamic()
+                .pose(palm_pose)
+                .can_sleep(false)
+                .gravity_scale(0.0)
+                .additional_mass_properties(MassProperties::new(
+                    Vec3::ZERO,
+                    MULTIBODY_PALM_KG,
+                    Vec3::splat(MULTIBODY_PALM_KGM2),
+                ))
+        } else {
+            RigidBodyBuilder::kinematic_position_based().pose(palm_pose)
+        });
         let mut colliders = Vec::new();
         for part in &lk.palm_parts {
             if let Some(b) = hull_collider(part, drive.friction) {
@@ -727,7 +882,13 @@ impl GripperBodies {
                 .local_frame1(f1)
                 .local_frame2(f2)
                 .contacts_enabled(false);
-            if j.role != JointRole::Loop {
+            // A multibody's mimic joints follow by their couplings: only the actuated drive.
+            let motorised = if multibody {
+                j.role == JointRole::Actuated
+            } else {
+                j.role != JointRole::Loop
+            };
+            if motorised {
                 jb = jb
                     .motor_model(axis, MotorModel::ForceBased)
                     .motor_velocity(axis, 0.0, 1.0e3)
@@ -737,10 +898,54 @@ impl GripperBodies {
                 jb = jb.limits(axis, [j.limits[0] as f32, j.limits[1] as f32]);
             }
             let parent = j.parent.map_or(palm, |p| bodies[p]);
-            joints.push(world.insert_impulse_joint(parent, bodies[j.child], jb));
+            if multibody {
+                world
+                    .multibody_joints
+                    .insert(parent, bodies[j.child], jb, true);
+            } else {
+                joints.push(world.insert_impulse_joint(parent, bodies[j.child], jb));
+            }
             frames.push((f1, f2));
         }
-        for c in &lk.closures {
+        if multibody {
+            // Every mimic joint coupled to its actuated joint: the gears, and the loops.
+            let link_of = |w: &PhysicsWorld, b: RigidBodyHandle| {
+                w.multibody_joints.rigid_body_link(b).copied()
+            };
+            let couplings: Vec<MultibodyDofCoupling> = lk
+                .joints
+                .iter()
+                .filter(|j| j.role != JointRole::Actuated)
+                .filter_map(|j| {
+                    let src = &lk.joints[j.source];
+                    let l1 = link_of(world, bodies[src.child])?;
+                    let l2 = link_of(world, bodies[j.child])?;
+                    // Owned by the mimic joint's link (one coupling per owner): q_a = (q − offset) / multiplier.
+                    Some(MultibodyDofCoupling {
+                        link1: l2.id,
+                        dof1: 0,
+                        axis1: coordinate_axis(j.kind),
+                        link2: l1.id,
+                        dof2: 0,
+                        axis2: coordinate_axis(src.kind),
+                        coeff: (1.0 / j.multiplier) as f32,
+                        offset: (-j.offset / j.multiplier) as f32,
+                    })
+                })
+                .collect();
+            if let Some(l) = link_of(world, palm)
+                && let Some(mb) = world.multibody_joints.get_multibody_mut(l.multibody)
+            {
+                for c in couplings {
+                    mb.add_dof_coupling(c);
+                }
+                // rapier gives every angular degree of freedom a default damping of
+                // 0.1 N·m·s/rad; the URDF's joints have none, as in the impulse model and in
+                // PyBullet (with it, the coupled linkage closed at 40 % of the drive's speed).
+                mb.damping_mut().fill(0.0);
+            }
+        }
+        for c in lk.closures.iter().filter(|_| !multibody) {
             // A pin: the anchors coincide across the axis; along it the tree's joints hold.
             let align = |axis: grasp_sim::math::DVec3, at: grasp_sim::math::DVec3| {
                 Tf {
@@ -762,7 +967,7 @@ impl GripperBodies {
         }
         let fingers = lk.pads.map(|(b, _)| bodies[b]);
         let finger_colliders = lk.pads.map(|(b, _)| body_colliders[b].clone());
-        GripperBodies {
+        let g = GripperBodies {
             palm,
             fingers,
             moving: bodies.clone(),
@@ -773,10 +978,19 @@ impl GripperBodies {
             model: Drive::Linkage {
                 linkage: lk.clone(),
                 bodies,
-                joints,
+                joints: if multibody {
+                    JointHandles::Multibody
+                } else {
+                    JointHandles::Impulse(joints)
+                },
                 frames,
             },
+        };
+        if multibody {
+            // The multibody placed its links at zero coordinates: pose it.
+            g.teleport(world, position_m, yaw_rad, opening_m);
         }
+        g
     }
 
     /// The physics model.
@@ -784,6 +998,21 @@ impl GripperBodies {
         match self.model {
             Drive::Pads { .. } => GripperModel::Pads,
             Drive::Linkage { .. } => GripperModel::Articulated,
+        }
+    }
+
+    /// How the articulated model's joints are simulated (`None` for the pads).
+    pub fn linkage_joints(&self) -> Option<LinkageJoints> {
+        match &self.model {
+            Drive::Pads { .. } => None,
+            Drive::Linkage {
+                joints: JointHandles::Impulse(_),
+                ..
+            } => Some(LinkageJoints::ImpulseLoops),
+            Drive::Linkage {
+                joints: JointHandles::Multibody,
+                ..
+            } => Some(LinkageJoints::Multibody),
         }
     }
 
@@ -877,18 +1106,12 @@ impl GripperBodies {
                 linkage,
                 bodies,
                 joints,
-                frames,
+                ..
             } => {
-                let palm = *world.bodies[self.palm].position();
-                let pose =
-                    |b: Option<usize>| b.map_or(palm, |b| *world.bodies[bodies[b]].position());
-                let q: Vec<f32> = linkage
-                    .joints
-                    .iter()
-                    .zip(frames)
-                    .map(|(j, f)| {
-                        joint_coordinate(&pose(j.parent), &pose(Some(j.child)), f, j.kind)
-                    })
+                let q: Vec<f32> = self
+                    .joint_coordinates(world)
+                    .into_iter()
+                    .map(|q| q as f32)
                     .collect();
                 // Actuation now and its target.
                 let s_of = |k: usize| {
@@ -943,17 +1166,77 @@ impl GripperBodies {
                         } else {
                             0.0
                         };
-                    if let Some(h) = world.impulse_joints.get_mut(joints[k], false) {
-                        h.data.set_motor_velocity(axis, v, 1.0e3);
-                        h.data.set_motor_max_force(axis, torque[k]);
+                    match joints {
+                        JointHandles::Impulse(joints) => {
+                            if let Some(h) = world.impulse_joints.get_mut(joints[k], false) {
+                                h.data.set_motor_velocity(axis, v, 1.0e3);
+                                h.data.set_motor_max_force(axis, torque[k]);
+                            }
+                        }
+                        // The couplings move the mimic joints: only the actuated ones drive.
+                        JointHandles::Multibody => {
+                            if j.role == JointRole::Actuated
+                                && let Some((mb, id)) =
+                                    multibody_of(&mut world.multibody_joints, bodies[j.child])
+                                && let Some(link) = mb.link_mut(id)
+                            {
+                                link.joint.data.set_motor_velocity(axis, v, 1.0e3);
+                                link.joint.data.set_motor_max_force(axis, torque[k]);
+                            }
+                        }
                     }
                 }
             }
         }
     }
 
+    /// The articulated model's joint coordinates (in [`Linkage::joints`] order, rad or m),
+    /// measured from the bodies' poses; empty for the pads.
+    pub fn joint_coordinates(&self, world: &PhysicsWorld) -> Vec<f64> {
+        let Drive::Linkage {
+            linkage,
+            bodies,
+            frames,
+            ..
+        } = &self.model
+        else {
+            return Vec::new();
+        };
+        let palm = *world.bodies[self.palm].position();
+        let pose = |b: Option<usize>| b.map_or(palm, |b| *world.bodies[bodies[b]].position());
+        linkage
+            .joints
+            .iter()
+            .zip(frames)
+            .map(|(j, f)| {
+                f64::from(joint_coordinate(
+                    &pose(j.parent),
+                    &pose(Some(j.child)),
+                    f,
+                    j.kind,
+                ))
+            })
+            .collect()
+    }
+
     /// Sets every moving body's velocity (the fingers moving with the palm).
     pub fn set_moving_velocity(&self, world: &mut PhysicsWorld, v: Vec3) {
+        if let Drive::Linkage {
+            joints: JointHandles::Multibody,
+            ..
+        } = &self.model
+        {
+            if let Some((mb, id)) = multibody_of(&mut world.multibody_joints, self.palm)
+                && let Some(aid) = mb.link(id).map(|l| l.assembly_id())
+            {
+                let mut vel = mb.generalized_velocity_mut();
+                vel.fill(0.0);
+                for i in 0..3 {
+                    vel[aid + i] = v[i];
+                }
+            }
+            return;
+        }
         for b in &self.moving {
             if let Some(b) = world.bodies.get_mut(*b) {
                 b.set_linvel(v, true);
@@ -970,6 +1253,17 @@ impl GripperBodies {
         yaw_rad: f32,
         opening_m: f32,
     ) {
+        if let Drive::Linkage {
+            linkage,
+            bodies,
+            joints: JointHandles::Multibody,
+            ..
+        } = &self.model
+        {
+            let q = linkage.joint_values(linkage.s_for_opening(f64::from(opening_m)));
+            pose_multibody(world, self.palm, linkage, bodies, position_m, yaw_rad, &q);
+            return;
+        }
         let rot = Quat::from_rotation_z(yaw_rad);
         let pose = Pose::from_parts(position_m, rot);
         if let Some(p) = world.bodies.get_mut(self.palm) {
@@ -1007,6 +1301,14 @@ impl GripperBodies {
 
     /// Moves the palm to `position_m` (yaw `yaw_rad`) over the next step.
     pub fn move_palm(&self, world: &mut PhysicsWorld, position_m: Vec3, yaw_rad: f32) {
+        if let Drive::Linkage {
+            joints: JointHandles::Multibody,
+            ..
+        } = &self.model
+        {
+            move_multibody_palm(world, self.palm, position_m, yaw_rad);
+            return;
+        }
         if let Some(p) = world.bodies.get_mut(self.palm) {
             p.set_next_kinematic_position(Pose::from_parts(
                 position_m,

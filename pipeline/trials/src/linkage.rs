@@ -11,9 +11,12 @@
 //! and when that point is the same at several joint values and lies on both bodies, the two
 //! are pinned there (for the 2F-85's parallelogram: the point `A + D − B` of its three
 //! pivots, the closure the real mechanism has). In the rapier world those pins are impulse
-//! joints, so each side is a closed loop with one degree of freedom, as a multibody could
-//! not be; the mimic joints a loop already determines are left free, and the one mimic that
-//! couples the sides (the right knuckle following `finger_joint`) is a servo: a gear.
+//! joints, so each side is a closed loop with one degree of freedom; the mimic joints a loop
+//! already determines are left free, and the one mimic that couples the sides (the right
+//! knuckle following `finger_joint`) is a servo: a gear. The other realization
+//! ([`crate::gripper::LinkageJoints::Multibody`]) keeps the tree as a reduced-coordinate
+//! multibody and couples every mimic joint to the actuated one, as PyBullet's gear
+//! constraints do: the loops then close by the couplings alone.
 //!
 //! Frames: the palm frame of [`crate::gripper`] (fingers along −z, closing along ±x, the
 //! origin at the centre of the base link's collision mesh); a URDF whose fingers point along

@@ -37,13 +37,17 @@ pub struct Protocol {
     /// `Z_LIMIT_TIP`).
     #[serde(default = "d_zlimit")]
     pub z_limit_tip_m: f64,
-    /// Which fingertips `z_limit_tip_m` holds for: `open` (default, the reference's: the
-    /// fingertips as they are during the descent) or `closing` (the lowest the fingertips
-    /// reach as the fingers close: the descent stops that much higher). The same for level
-    /// pads; for the articulated 2F-85, whose pads swing about 11 mm down as they close, `open`
-    /// drives the closing fingertips into the ground under any grasp that descends to the limit
-    /// (PyBullet's 2F-85 does the same under the reference's protocol), and `closing` is how a
-    /// controller that knows its gripper's kinematics would set the limit.
+    /// Which fingertips `z_limit_tip_m` holds for: `closing` (default: the lowest the
+    /// fingertips reach as the fingers close, so the descent stops that much higher) or
+    /// `open` (the reference's: the fingertips as they are during the descent). The same for
+    /// level pads; for the articulated 2F-85, whose pads swing about 11 mm down as they close,
+    /// `open` drives the closing fingertips into the ground under any grasp that descends to
+    /// the limit, in PyBullet as here. Measured on 2,048 random reference trials replayed in
+    /// PyBullet driving the same URDF, each engine under the same rule
+    /// (`examples/agreement_export_robotiq.rs`, `benches/replay_pybullet_robotiq.py`): with
+    /// `open` PyBullet lifts 10.6 % and the articulated model 14.7 %, agreeing on 93.1 %; with
+    /// `closing` 22.8 % and 23.0 %, agreeing on 95.6 %. `closing` is also how a controller
+    /// that knows its gripper's kinematics would set the limit.
     #[serde(default)]
     pub z_limit_tips: ZLimitTips,
     /// Steps closing the fingers (default 120, `CLOSE_STEPS`).
@@ -152,10 +156,18 @@ pub struct Protocol {
 )]
 #[serde(rename_all = "snake_case")]
 pub enum ZLimitTips {
-    #[default]
     Open,
+    #[default]
     Closing,
 }
+
+/// TGS substeps per step for the articulated gripper as a multibody
+/// ([`crate::gripper::LinkageJoints::Multibody`]) when `substeps` is null (of the world's 50
+/// solver iterations, ⌈50 / 4⌉ PGS iterations in each). On 2,048 random reference trials, 4
+/// substeps agree with 50 on 99.0 % of the outcomes (z-limit for the open fingertips) and
+/// with PyBullet on 91.6 % against 92.5 % (for the closing ones), at 5× the speed (27.4
+/// against 5.5 trials/s on the realistic scenes).
+pub const MULTIBODY_SUBSTEPS: u32 = 4;
 
 /// See [`Protocol::solver_mode`].
 #[derive(
@@ -423,7 +435,14 @@ impl TrialWorld {
                 ip.num_internal_pgs_iterations = n;
             }
             SolverMode::Substeps => {
-                let k = pr.substeps.map_or(n, |k| (k as usize).clamp(1, n.max(1)));
+                let default_k = match g.linkage_joints() {
+                    Some(crate::gripper::LinkageJoints::Multibody) => MULTIBODY_SUBSTEPS as usize,
+                    _ => n,
+                };
+                let k = pr
+                    .substeps
+                    .map_or(default_k, |k| k as usize)
+                    .clamp(1, n.max(1));
                 ip.num_solver_iterations = k;
                 ip.num_internal_pgs_iterations = n.div_ceil(k);
             }

@@ -8,16 +8,21 @@ use grasp_sim::math::Vec3;
 use grasp_sim::objects::{TubeDims, tube_model};
 use grasp_sim::scene::{SceneSpec, SimScene, generate_scene};
 use grasp_sim::terrain::TerrainSource;
-use grasp_trials::gripper::{Gripper, GripperDrive, GripperModel, GripperSpec};
+use grasp_trials::gripper::{Gripper, GripperDrive, GripperModel, GripperSpec, LinkageJoints};
 use grasp_trials::trial::{GraspCommand, Protocol, TrialWorld};
 
 fn robotiq() -> Option<Gripper> {
+    robotiq_as(LinkageJoints::ImpulseLoops)
+}
+
+fn robotiq_as(joints: LinkageJoints) -> Option<Gripper> {
     let p = grasp_io::sample_data::find("gripper/pick-place-robot/urdf/robotiq_2f_85.urdf")?;
-    Some(
-        GripperSpec::Urdf(p)
+    Some(Gripper {
+        linkage_joints: joints,
+        ..GripperSpec::Urdf(p)
             .build(std::path::Path::new("."), GripperModel::Articulated)
-            .unwrap(),
-    )
+            .unwrap()
+    })
 }
 
 fn scene(index: u64) -> SimScene {
@@ -79,8 +84,20 @@ fn closing_on_nothing_the_pins_hold_the_sides_stay_geared_and_the_pads_follow_th
 #[test]
 fn the_articulated_2f85_lifts_the_tube_across_its_middle_and_fails_along_it() {
     let Some(g) = robotiq() else { return };
+    lifts_across_fails_along(&g);
+}
+
+#[test]
+fn the_multibody_2f85_lifts_the_tube_across_its_middle_and_fails_along_it() {
+    let Some(g) = robotiq_as(LinkageJoints::Multibody) else {
+        return;
+    };
+    lifts_across_fails_along(&g);
+}
+
+fn lifts_across_fails_along(g: &Gripper) {
     let s = scene(0);
-    let tw = TrialWorld::new(&s.snapshot, &g, GripperDrive::default());
+    let tw = TrialWorld::new(&s.snapshot, g, GripperDrive::default());
     let (p, q) = s.world.object_pose(0);
     let a = q * Vec3::Z;
     let axis = f64::from(a.y).atan2(f64::from(a.x));
@@ -160,5 +177,60 @@ fn the_shortcuts_keep_the_articulated_outcomes_on_the_realistic_scenes() {
     assert!(
         row("all (the default)").simulated_steps_per_trial < exact.simulated_steps_per_trial,
         "the shortcuts save nothing"
+    );
+}
+
+#[test]
+fn closing_on_nothing_the_multibody_keeps_its_couplings_and_the_pads_follow_the_arc() {
+    let Some(g) = robotiq_as(LinkageJoints::Multibody) else {
+        return;
+    };
+    let lk = g.linkage.clone().unwrap();
+    let s = scene(0);
+    let tw = TrialWorld::new(&s.snapshot, &g, GripperDrive::default());
+    let mut w = tw.snapshot.restore();
+    let gb = &tw.gripper;
+    let at = Vec3::new(0.0, 0.0, 0.4);
+    let open = g.geometry.max_opening_m as f32;
+    gb.teleport(&mut w.physics, at, 0.3, open);
+    let (mut worst_coupling, mut worst_side, mut worst_arc, mut worst_palm) =
+        (0.0f64, 0.0f32, 0.0f32, 0.0f32);
+    let mut openings = Vec::new();
+    for k in 0..160 {
+        gb.move_palm(&mut w.physics, at, 0.3);
+        gb.drive_fingers(&mut w.physics, if k < 20 { open / 2.0 } else { 0.0 });
+        w.step();
+        let q = gb.joint_coordinates(&w.physics);
+        for (j, qj) in lk.joints.iter().zip(&q) {
+            let want = j.multiplier * q[j.source] + j.offset;
+            worst_coupling = worst_coupling.max((qj - want).abs());
+        }
+        let (l, r) = (gb.finger_q(&w.physics, 0), gb.finger_q(&w.physics, 1));
+        worst_side = worst_side.max((l - r).abs());
+        let o = gb.opening_m(&w.physics);
+        let want = lk.pad_points(lk.s_for_opening(f64::from(o)))[0].z as f32;
+        let palm = *w.physics.bodies[gb.palm].position();
+        let pad = *w.physics.bodies[gb.fingers[0]].position() * lk.pads[0].1.as_vec3();
+        worst_arc = worst_arc.max(((palm.inverse() * pad).z - want).abs());
+        worst_palm = worst_palm.max((palm.translation - at).length());
+        openings.push(o);
+    }
+    assert!(
+        worst_coupling < 1e-4,
+        "a coupling drifted by {worst_coupling} rad"
+    );
+    // The URDF's two sides differ by 0.6 mm over the close (the impulse model's 0.6 mm too).
+    assert!(worst_side < 1e-3, "the sides parted by {worst_side} m");
+    assert!(worst_arc < 1e-4, "the pad left its arc by {worst_arc} m");
+    assert!(worst_palm < 1e-4, "the palm strayed {worst_palm} m");
+    assert!((openings[19] - open).abs() < 1e-3, "{:?}", &openings[..20]);
+    let shut = openings.last().unwrap();
+    assert!(*shut < gb.shut_opening_m() + 1e-3, "{openings:?}");
+    let half = openings.iter().position(|o| *o < open / 2.0).unwrap();
+    // 42 mm of travel per pad at 0.1 m/s is 0.21 s (50 steps) to half closed.
+    assert!(
+        (40..=60).contains(&(half - 20)),
+        "half closed after {} steps",
+        half - 20
     );
 }

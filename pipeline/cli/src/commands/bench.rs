@@ -80,7 +80,9 @@ pub enum BenchWhat {
         scene: String,
         /// On the realistic scene: `robotiq` (the 2F-85 URDF mapped to two pads, `label`'s
         /// `gripper_model: pads`), `robotiq-articulated` (its own linkage, `gripper_model:
-        /// articulated`) or `box` (the reference's two-box gripper, the anchor's).
+        /// articulated`), `robotiq-multibody` (the same linkage as a reduced-coordinate
+        /// multibody, measured beside it) or `box` (the reference's two-box gripper, the
+        /// anchor's).
         #[arg(long, default_value = "robotiq")]
         gripper: String,
     },
@@ -100,7 +102,8 @@ pub enum BenchWhat {
         gripper: String,
     },
     /// The gripper models against each other on the same random trials of the realistic
-    /// scenes: the 2F-85 as two pads and articulated, each with the exact protocol and with
+    /// scenes: the 2F-85 as two pads, articulated (impulse joints, the default) and as a
+    /// multibody (at its 4 substeps, and at 10 and 2), each with the exact protocol and with
     /// the shortcuts, plus a noise-floor control; outcomes that agree and the speed of each.
     /// The headline is the articulated model's agreement with the pads (both exact).
     Models {
@@ -150,9 +153,12 @@ fn trials_setup(scene: &str, gripper: &str) -> Result<grasp_trials::bench::Bench
     let robotiq = match gripper {
         "robotiq" => BenchGripper::RobotiqPads,
         "robotiq-articulated" => BenchGripper::RobotiqArticulated,
+        "robotiq-multibody" => BenchGripper::RobotiqMultibody,
         "box" => BenchGripper::Box,
         other => {
-            anyhow::bail!("unknown bench gripper `{other}` (robotiq, robotiq-articulated, box)")
+            anyhow::bail!(
+                "unknown bench gripper `{other}` (robotiq, robotiq-articulated, robotiq-multibody, box)"
+            )
         }
     };
     Ok(match scene {
@@ -374,11 +380,13 @@ pub fn bench(args: &BenchArgs) -> Result<()> {
             let data = crate::sample_data_dir();
             let pads = BenchSetup::realistic(&data, BenchGripper::RobotiqPads)?;
             let art = BenchSetup::realistic(&data, BenchGripper::RobotiqArticulated)?;
+            let mb = BenchSetup::realistic(&data, BenchGripper::RobotiqMultibody)?;
             let rows = grasp_trials::bench::bench_models(
                 &pads,
                 &[
                     ("pads", pads.gripper.clone()),
                     ("articulated", art.gripper.clone()),
+                    ("multibody", mb.gripper.clone()),
                 ],
                 *scenes,
                 *trials_per_scene,
