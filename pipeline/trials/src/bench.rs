@@ -488,7 +488,8 @@ impl ModelAgreement {
 
 /// The substep counts `bench_models` tries for the articulated multibody beside its default
 /// ([`crate::trial::MULTIBODY_SUBSTEPS`], 4).
-/// For the impulse-loop linkage (the articulated model's first realization) 25 and 10 were measured and rejected (10: −11 % successes).
+/// For the impulse-joint linkage (the default) 25 and 10 were measured and rejected (10: −11 %
+/// successes).
 const SUBSTEP_VARIANTS: [u32; 2] = [10, 2];
 
 /// Runs the same random trials (`trials_per_scene` on each of `scenes_n` scenes of `setup`;
@@ -497,7 +498,6 @@ const SUBSTEP_VARIANTS: [u32; 2] = [10, 2];
 /// outcomes (which model changes outcomes, and how many) and with the gripper's own exact
 /// outcomes (whether the shortcuts keep that model's outcomes). A control row (the first
 /// gripper, exact, starting 0.1 mm higher) gives the comparison's noise floor.
-
 pub fn bench_models(
     setup: &BenchSetup,
     grippers: &[(&str, Gripper)],

@@ -600,10 +600,10 @@ fn coordinate_axis(kind: JointKind) -> usize {
 }
 
 /// The multibody `body` is a link of, and that link's id in it.
-fn multibody_of<'a>(
-    joints: &'a mut MultibodyJointSet,
+fn multibody_of(
+    joints: &mut MultibodyJointSet,
     body: RigidBodyHandle,
-) -> Option<(&'a mut Multibody, usize)> {
+) -> Option<(&mut Multibody, usize)> {
     let link = *joints.rigid_body_link(body)?;
     Some((joints.get_multibody_mut(link.multibody)?, link.id))
 }
@@ -634,7 +634,9 @@ fn move_multibody_palm(
     let lin = (position_m - rb.translation()) / dt;
     let ang = (Quat::from_rotation_z(yaw_rad) * rb.rotation().inverse()).to_scaled_axis() / dt;
     if let Some((mb, id)) = multibody_of(&mut world.multibody_joints, palm)
-        && let Some(aid) = mb.link(id).map(|l| l.assembly_id())
+        && let Some(aid) = mb
+            .link(id)
+            .map(rapier3d::dynamics::MultibodyLink::assembly_id)
     {
         let mut v = mb.generalized_velocity_mut();
         for i in 0..3 {
@@ -1227,7 +1229,9 @@ impl GripperBodies {
         } = &self.model
         {
             if let Some((mb, id)) = multibody_of(&mut world.multibody_joints, self.palm)
-                && let Some(aid) = mb.link(id).map(|l| l.assembly_id())
+                && let Some(aid) = mb
+                    .link(id)
+                    .map(rapier3d::dynamics::MultibodyLink::assembly_id)
             {
                 let mut vel = mb.generalized_velocity_mut();
                 vel.fill(0.0);
