@@ -724,14 +724,14 @@ fn zz_child_process_entry() {
 }
 
 fn child(path: &Path, shard: Option<&str>) -> Command {
+    // The entry's name in the test binary: this module's path less the binary's name
+    // (`engine::zz_child_process_entry` in `integration`).
+    let entry = match module_path!().split_once("::") {
+        Some((_, module)) => format!("{module}::zz_child_process_entry"),
+        None => "zz_child_process_entry".to_owned(),
+    };
     let mut c = Command::new(std::env::current_exe().unwrap());
-    c.args([
-        "--exact",
-        "zz_child_process_entry",
-        "--nocapture",
-        "--test-threads",
-        "1",
-    ])
+    c.args(["--exact", &entry, "--nocapture", "--test-threads", "1"])
     .env(CHILD_ENV, path)
     .stdout(Stdio::null())
     .stderr(Stdio::piped());

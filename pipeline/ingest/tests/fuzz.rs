@@ -13,6 +13,7 @@
 #[path = "../../io/tests/support/fuzz.rs"]
 mod fuzz;
 
+#[path = "common/mod.rs"]
 mod common;
 
 use std::fs;

@@ -1,5 +1,6 @@
 //! Jacquard reader on the official sample set (18 views of 4 objects).
 
+#[path = "common/mod.rs"]
 mod common;
 
 use std::collections::BTreeMap;
