@@ -732,9 +732,9 @@ fn child(path: &Path, shard: Option<&str>) -> Command {
     };
     let mut c = Command::new(std::env::current_exe().unwrap());
     c.args(["--exact", &entry, "--nocapture", "--test-threads", "1"])
-    .env(CHILD_ENV, path)
-    .stdout(Stdio::null())
-    .stderr(Stdio::piped());
+        .env(CHILD_ENV, path)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped());
     if let Some(s) = shard {
         c.env("GRASP_ENGINE_TEST_SHARD", s);
     }

@@ -2,8 +2,7 @@
 //! a corrupt input file leaves its previously committed output as it was, byte for byte, and
 //! nothing in staging; the error names the file.
 
-#[path = "common/mod.rs"]
-mod common;
+use crate::common;
 
 use std::collections::BTreeMap;
 use std::fs;

@@ -2,8 +2,7 @@
 //! original file formats (rectangles with a `NaN NaN` one, a truncated file, a PCD point cloud,
 //! a background mapping).
 
-#[path = "common/mod.rs"]
-mod common;
+use crate::common;
 
 use std::f64::consts::FRAC_PI_2;
 use std::path::Path;

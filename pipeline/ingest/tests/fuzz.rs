@@ -11,15 +11,14 @@
 //! ([`read_tiff_f32`], [`graspnet::read_meta`], [`graspnet::read_rect_npy`]).
 
 #[path = "../../io/tests/support/fuzz.rs"]
-mod fuzz;
+mod fuzz_support;
 
-#[path = "common/mod.rs"]
-mod common;
+use crate::common;
 
 use std::fs;
 use std::path::Path;
 
-use fuzz::{Edit, Input, Target};
+use fuzz_support::{Edit, Input, Target};
 use grasp_ingest::{Background, Format, IngestOptions, graspnet, ingest_all, read_tiff_f32};
 
 const FIXTURES: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/cornell");

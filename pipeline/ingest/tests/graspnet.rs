@@ -1,8 +1,7 @@
 //! GraspNet reader: the real graspnet-baseline example frame (flat layout) and a generated
 //! fixture in the original `scene_XXXX/realsense/{rgb,depth,label,meta,rect}` layout.
 
-#[path = "common/mod.rs"]
-mod common;
+use crate::common;
 
 use std::path::Path;
 

@@ -1,7 +1,6 @@
 //! Jacquard reader on the official sample set (18 views of 4 objects).
 
-#[path = "common/mod.rs"]
-mod common;
+use crate::common;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};

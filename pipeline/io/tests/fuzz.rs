@@ -5,14 +5,13 @@
 //! and depth), beside an intact second part.
 
 #[path = "support/fuzz.rs"]
-mod fuzz;
-#[path = "support/records.rs"]
-mod records;
+mod fuzz_support;
+use crate::records;
 
 use std::fs;
 use std::path::Path;
 
-use fuzz::Target;
+use fuzz_support::Target;
 use grasp_io::{TableWriter, WriteOptions, read_batches, read_records, row_count};
 use grasp_schema::{GraspRecord, Image, SceneRecord, content_id, encode_depth_m};
 use records::grasp;

@@ -4,8 +4,7 @@ use std::fs;
 
 use parquet::file::reader::FileReader;
 
-#[path = "support/records.rs"]
-mod records;
+use crate::records;
 
 use records::grasp;
 

@@ -8,8 +8,7 @@
 //! truths; and a real `train` stage whose epoch-0 validation metrics are compared with the
 //! SQL over the predictions it wrote in the same pass.
 
-#[path = "support/mod.rs"]
-mod support;
+use crate::support;
 use support::tables;
 
 use std::collections::{BTreeMap, HashMap};

@@ -6,8 +6,7 @@
 //! With `GRASP_REPORT_OUT=DIR` the full report is copied to DIR, for
 //! `tests/browser/check_report.sh DIR shot.png`.
 
-#[path = "support/mod.rs"]
-mod support;
+use crate::support;
 use support::tables;
 
 use std::collections::{BTreeMap, HashMap};

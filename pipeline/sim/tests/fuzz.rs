@@ -6,13 +6,13 @@
 //! small PNGs from the datasets, and an ASCII STL and PNG heightmaps written here.
 
 #[path = "../../io/tests/support/fuzz.rs"]
-mod fuzz;
+mod fuzz_support;
 
 use std::fmt::Write as _;
 use std::fs;
 use std::path::Path;
 
-use fuzz::{Input, Target};
+use fuzz_support::{Input, Target};
 use grasp_sim::mesh::{load_mesh, load_texture, validate};
 use grasp_sim::objects::{ObjectKind, read_urdf};
 use grasp_sim::terrain::{GroundSpec, TerrainSource};

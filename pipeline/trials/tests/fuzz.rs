@@ -5,12 +5,12 @@
 //! its collision meshes, and the reference's two-box `gripper.urdf` (`shared/anchors`).
 
 #[path = "../../io/tests/support/fuzz.rs"]
-mod fuzz;
+mod fuzz_support;
 
 use std::fs;
 use std::path::Path;
 
-use fuzz::Target;
+use fuzz_support::Target;
 use grasp_trials::gripper::GripperGeometry;
 
 const ROBOTIQ: &str = "gripper/pick-place-robot";
