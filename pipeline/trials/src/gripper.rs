@@ -438,11 +438,12 @@ pub struct Gripper {
 /// 91.6 % (337 and 312). The multibody is 2.0× faster on the realistic scenes (27.4 against
 /// 13.8 trials/s exact, 4 substeps against the impulse joints' 50; `grasp bench models`), but
 /// its grasps hold less: a tube taken near one end
-/// pivots out between its pads where both other engines carry it. Two differences were seen:
-/// rapier 0.36 solves multibody contacts with per-point Coulomb friction only, while its
-/// rigid-body contacts (the impulse model's links) add a twist constraint per manifold, which
-/// resists exactly that pivot; and the exact couplings press the pads 1 mm into the tube where
-/// the impulse joints yield 2.5 mm. So the impulse joints are the default
+/// pivots out between its pads where both other engines carry it. Not the friction model:
+/// rapier solves multibody contacts with per-point Coulomb friction where its rigid-body
+/// contacts add a twist constraint, but the impulse model under `FrictionModel::Coulomb` still
+/// agrees with PyBullet on 94.6 % (1,024 of the trials above; 94.9 % with the twist). What
+/// differs visibly is the squeeze: the exact couplings press the pads 1 mm into the tube,
+/// where the impulse joints yield 2.5 mm. So the impulse joints are the default
 /// and the multibody is kept for the bench (`grasp bench models`) until it holds as well.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum LinkageJoints {
