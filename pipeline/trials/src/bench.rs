@@ -524,7 +524,7 @@ pub fn bench_models(
         if gi == 0 {
             variants.insert(1, ("exact, 0.1 mm higher".to_owned(), control));
         }
-        // Fewer, longer substeps for the articulated gripper: what they cost in outcomes.
+        // Other substep counts for the multibody: what they change in outcomes and speed.
         if gripper.linkage.is_some() && gripper.linkage_joints == LinkageJoints::Multibody {
             for k in SUBSTEP_VARIANTS {
                 variants.push((

@@ -634,12 +634,27 @@ fn move_multibody_palm(
     };
     let lin = (position_m - rb.translation()) / dt;
     let ang = (Quat::from_rotation_z(yaw_rad) * rb.rotation().inverse()).to_scaled_axis() / dt;
-    if let Some((mb, id)) = multibody_of(&mut world.multibody_joints, palm)
+    set_multibody_palm_velocity(&mut world.multibody_joints, palm, lin, ang, false);
+}
+
+/// Sets the multibody's palm (its free root: three linear, then three angular degrees of
+/// freedom) to `lin`, `ang`; with `links_at_rest`, every joint's velocity to zero as well.
+fn set_multibody_palm_velocity(
+    joints: &mut MultibodyJointSet,
+    palm: RigidBodyHandle,
+    lin: Vec3,
+    ang: Vec3,
+    links_at_rest: bool,
+) {
+    if let Some((mb, id)) = multibody_of(joints, palm)
         && let Some(aid) = mb
             .link(id)
             .map(rapier3d::dynamics::MultibodyLink::assembly_id)
     {
         let mut v = mb.generalized_velocity_mut();
+        if links_at_rest {
+            v.fill(0.0);
+        }
         for i in 0..3 {
             v[aid + i] = lin[i];
             v[aid + 3 + i] = ang[i];
@@ -1111,11 +1126,7 @@ impl GripperBodies {
                 joints,
                 ..
             } => {
-                let q: Vec<f32> = self
-                    .joint_coordinates(world)
-                    .into_iter()
-                    .map(|q| q as f32)
-                    .collect();
+                let q = self.joint_coordinates(world);
                 // Actuation now and its target.
                 let s_of = |k: usize| {
                     let l = linkage.joints[k].limits;
@@ -1195,7 +1206,7 @@ impl GripperBodies {
 
     /// The articulated model's joint coordinates (in [`Linkage::joints`] order, rad or m),
     /// measured from the bodies' poses; empty for the pads.
-    pub fn joint_coordinates(&self, world: &PhysicsWorld) -> Vec<f64> {
+    pub fn joint_coordinates(&self, world: &PhysicsWorld) -> Vec<f32> {
         let Drive::Linkage {
             linkage,
             bodies,
@@ -1211,35 +1222,20 @@ impl GripperBodies {
             .joints
             .iter()
             .zip(frames)
-            .map(|(j, f)| {
-                f64::from(joint_coordinate(
-                    &pose(j.parent),
-                    &pose(Some(j.child)),
-                    f,
-                    j.kind,
-                ))
-            })
+            .map(|(j, f)| joint_coordinate(&pose(j.parent), &pose(Some(j.child)), f, j.kind))
             .collect()
     }
 
     /// Sets every moving body's velocity (the fingers moving with the palm).
     pub fn set_moving_velocity(&self, world: &mut PhysicsWorld, v: Vec3) {
-        if let Drive::Linkage {
-            joints: JointHandles::Multibody,
-            ..
-        } = &self.model
-        {
-            if let Some((mb, id)) = multibody_of(&mut world.multibody_joints, self.palm)
-                && let Some(aid) = mb
-                    .link(id)
-                    .map(rapier3d::dynamics::MultibodyLink::assembly_id)
-            {
-                let mut vel = mb.generalized_velocity_mut();
-                vel.fill(0.0);
-                for i in 0..3 {
-                    vel[aid + i] = v[i];
-                }
-            }
+        if self.linkage_joints() == Some(LinkageJoints::Multibody) {
+            set_multibody_palm_velocity(
+                &mut world.multibody_joints,
+                self.palm,
+                v,
+                Vec3::ZERO,
+                true,
+            );
             return;
         }
         for b in &self.moving {
@@ -1306,11 +1302,7 @@ impl GripperBodies {
 
     /// Moves the palm to `position_m` (yaw `yaw_rad`) over the next step.
     pub fn move_palm(&self, world: &mut PhysicsWorld, position_m: Vec3, yaw_rad: f32) {
-        if let Drive::Linkage {
-            joints: JointHandles::Multibody,
-            ..
-        } = &self.model
-        {
+        if self.linkage_joints() == Some(LinkageJoints::Multibody) {
             move_multibody_palm(world, self.palm, position_m, yaw_rad);
             return;
         }

@@ -85,7 +85,7 @@ pub struct Protocol {
     pub solver_mode: SolverMode,
     /// TGS substeps per step when the solver runs `substeps` (so for the articulated gripper
     /// by default): `null` (default) the world's `solver_iterations` (50) of one PGS iteration
-    /// each; a count k runs ⌈`solver_iterations` / k⌉ PGS iterations in each of k substeps, which
+    /// each, or [`MULTIBODY_SUBSTEPS`] for the articulated gripper as a multibody; a count k runs ⌈`solver_iterations` / k⌉ PGS iterations in each of k substeps, which
     /// is cheaper per step (`grasp bench models` measures what it changes: 25 and 10 substeps
     /// agree with 50 on 98 % of the realistic trials but lose about 11 % of the successes).
     /// Left out of the params when null, so that fingerprints from before it stay valid.

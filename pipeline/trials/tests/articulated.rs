@@ -8,7 +8,9 @@ use grasp_sim::math::Vec3;
 use grasp_sim::objects::{TubeDims, tube_model};
 use grasp_sim::scene::{SceneSpec, SimScene, generate_scene};
 use grasp_sim::terrain::TerrainSource;
-use grasp_trials::gripper::{Gripper, GripperDrive, GripperModel, GripperSpec, LinkageJoints};
+use grasp_trials::gripper::{
+    Gripper, GripperBodies, GripperDrive, GripperModel, GripperSpec, LinkageJoints,
+};
 use grasp_trials::trial::{GraspCommand, Protocol, TrialWorld};
 
 fn robotiq() -> Option<Gripper> {
@@ -33,52 +35,100 @@ fn scene(index: u64) -> SimScene {
     generate_scene(&spec, &terrain, &tube, 4, index).unwrap()
 }
 
-#[test]
-fn closing_on_nothing_the_pins_hold_the_sides_stay_geared_and_the_pads_follow_the_arc() {
-    let Some(g) = robotiq() else { return };
+/// What closing on nothing gave: the fingers held open for 20 steps, then shut, 160 steps
+/// in all, the palm held at 0.4 m; `each_step` sees the world after every step.
+struct Close {
+    open: f32,
+    shut: f32,
+    openings: Vec<f32>,
+    /// Largest difference between the two sides' pad coordinates, m.
+    worst_side: f32,
+    /// Largest distance of the left pad from the linkage's arc at its opening, m.
+    worst_arc: f32,
+    /// Largest distance of the palm from its command, m.
+    worst_palm: f32,
+}
+
+fn close_on_nothing(
+    g: &Gripper,
+    mut each_step: impl FnMut(&grasp_sim::SimWorld, &GripperBodies),
+) -> Close {
     let lk = g.linkage.clone().unwrap();
     let s = scene(0);
-    let tw = TrialWorld::new(&s.snapshot, &g, GripperDrive::default());
+    let tw = TrialWorld::new(&s.snapshot, g, GripperDrive::default());
     let mut w = tw.snapshot.restore();
     let gb = &tw.gripper;
     let at = Vec3::new(0.0, 0.0, 0.4);
     let open = g.geometry.max_opening_m as f32;
     gb.teleport(&mut w.physics, at, 0.3, open);
-    let (mut worst_pin, mut worst_side, mut worst_arc) = (0.0f32, 0.0f32, 0.0f32);
-    let mut openings = Vec::new();
+    let mut c = Close {
+        open,
+        shut: gb.shut_opening_m(),
+        openings: Vec::new(),
+        worst_side: 0.0,
+        worst_arc: 0.0,
+        worst_palm: 0.0,
+    };
     for k in 0..160 {
         gb.move_palm(&mut w.physics, at, 0.3);
         gb.drive_fingers(&mut w.physics, if k < 20 { open / 2.0 } else { 0.0 });
         w.step();
-        for c in &lk.closures {
-            let pa = *w.physics.bodies[gb.moving[c.a]].position() * c.anchor_a.as_vec3();
-            let pb = *w.physics.bodies[gb.moving[c.b]].position() * c.anchor_b.as_vec3();
-            worst_pin = worst_pin.max((pa - pb).length());
-        }
+        each_step(&w, gb);
         let (l, r) = (gb.finger_q(&w.physics, 0), gb.finger_q(&w.physics, 1));
-        worst_side = worst_side.max((l - r).abs());
+        c.worst_side = c.worst_side.max((l - r).abs());
         // The pad's height in the palm frame against the linkage's at this opening.
         let o = gb.opening_m(&w.physics);
         let want = lk.pad_points(lk.s_for_opening(f64::from(o)))[0].z as f32;
         let palm = *w.physics.bodies[gb.palm].position();
         let pad = *w.physics.bodies[gb.fingers[0]].position() * lk.pads[0].1.as_vec3();
-        worst_arc = worst_arc.max(((palm.inverse() * pad).z - want).abs());
-        openings.push(o);
+        c.worst_arc = c.worst_arc.max(((palm.inverse() * pad).z - want).abs());
+        c.worst_palm = c.worst_palm.max((palm.translation - at).length());
+        c.openings.push(o);
     }
+    c
+}
+
+impl Close {
+    /// Held open for 20 steps, then shut at the drive's 0.1 m/s per pad within the close,
+    /// half closed after a number of steps in `half_steps`.
+    fn assert_held_then_shut(&self, half_steps: std::ops::RangeInclusive<usize>) {
+        let o = &self.openings;
+        assert!((o[19] - self.open).abs() < 1e-3, "{:?}", &o[..20]);
+        assert!(*o.last().unwrap() < self.shut + 1e-3, "{o:?}");
+        let half = o.iter().position(|x| *x < self.open / 2.0).unwrap();
+        // 42 mm of travel per pad at 0.1 m/s is 0.21 s (50 steps) to half closed.
+        assert!(
+            half_steps.contains(&(half - 20)),
+            "half closed after {} steps",
+            half - 20
+        );
+    }
+}
+
+#[test]
+fn closing_on_nothing_the_pins_hold_the_sides_stay_geared_and_the_pads_follow_the_arc() {
+    let Some(g) = robotiq() else { return };
+    let lk = g.linkage.clone().unwrap();
+    let mut worst_pin = 0.0f32;
+    let c = close_on_nothing(&g, |w, gb| {
+        for c in &lk.closures {
+            let pa = *w.physics.bodies[gb.moving[c.a]].position() * c.anchor_a.as_vec3();
+            let pb = *w.physics.bodies[gb.moving[c.b]].position() * c.anchor_b.as_vec3();
+            worst_pin = worst_pin.max((pa - pb).length());
+        }
+    });
     assert!(worst_pin < 5e-4, "a pin opened by {worst_pin} m");
-    assert!(worst_side < 2e-3, "the sides parted by {worst_side} m");
-    assert!(worst_arc < 1e-3, "the pad left its arc by {worst_arc} m");
-    // Held open for 20 steps, then shut at the drive's 0.1 m/s per pad within the close.
-    assert!((openings[19] - open).abs() < 1e-3, "{:?}", &openings[..20]);
-    let shut = openings.last().unwrap();
-    assert!(*shut < gb.shut_opening_m() + 1e-3, "{openings:?}");
-    let half = openings.iter().position(|o| *o < open / 2.0).unwrap();
-    // 42 mm of travel per pad at 0.1 m/s is 0.21 s (50 steps) to half closed.
     assert!(
-        (40..=75).contains(&(half - 20)),
-        "half closed after {} steps",
-        half - 20
+        c.worst_side < 2e-3,
+        "the sides parted by {} m",
+        c.worst_side
     );
+    assert!(
+        c.worst_arc < 1e-3,
+        "the pad left its arc by {} m",
+        c.worst_arc
+    );
+    c.assert_held_then_shut(40..=75);
 }
 
 #[test]
@@ -186,51 +236,29 @@ fn closing_on_nothing_the_multibody_keeps_its_couplings_and_the_pads_follow_the_
         return;
     };
     let lk = g.linkage.clone().unwrap();
-    let s = scene(0);
-    let tw = TrialWorld::new(&s.snapshot, &g, GripperDrive::default());
-    let mut w = tw.snapshot.restore();
-    let gb = &tw.gripper;
-    let at = Vec3::new(0.0, 0.0, 0.4);
-    let open = g.geometry.max_opening_m as f32;
-    gb.teleport(&mut w.physics, at, 0.3, open);
-    let (mut worst_coupling, mut worst_side, mut worst_arc, mut worst_palm) =
-        (0.0f64, 0.0f32, 0.0f32, 0.0f32);
-    let mut openings = Vec::new();
-    for k in 0..160 {
-        gb.move_palm(&mut w.physics, at, 0.3);
-        gb.drive_fingers(&mut w.physics, if k < 20 { open / 2.0 } else { 0.0 });
-        w.step();
+    let mut worst_coupling = 0.0f64;
+    let c = close_on_nothing(&g, |w, gb| {
         let q = gb.joint_coordinates(&w.physics);
         for (j, qj) in lk.joints.iter().zip(&q) {
-            let want = j.multiplier * q[j.source] + j.offset;
-            worst_coupling = worst_coupling.max((qj - want).abs());
+            let want = j.multiplier * f64::from(q[j.source]) + j.offset;
+            worst_coupling = worst_coupling.max((f64::from(*qj) - want).abs());
         }
-        let (l, r) = (gb.finger_q(&w.physics, 0), gb.finger_q(&w.physics, 1));
-        worst_side = worst_side.max((l - r).abs());
-        let o = gb.opening_m(&w.physics);
-        let want = lk.pad_points(lk.s_for_opening(f64::from(o)))[0].z as f32;
-        let palm = *w.physics.bodies[gb.palm].position();
-        let pad = *w.physics.bodies[gb.fingers[0]].position() * lk.pads[0].1.as_vec3();
-        worst_arc = worst_arc.max(((palm.inverse() * pad).z - want).abs());
-        worst_palm = worst_palm.max((palm.translation - at).length());
-        openings.push(o);
-    }
+    });
     assert!(
         worst_coupling < 1e-4,
         "a coupling drifted by {worst_coupling} rad"
     );
     // The URDF's two sides differ by 0.6 mm over the close (the impulse model's 0.6 mm too).
-    assert!(worst_side < 1e-3, "the sides parted by {worst_side} m");
-    assert!(worst_arc < 1e-4, "the pad left its arc by {worst_arc} m");
-    assert!(worst_palm < 1e-4, "the palm strayed {worst_palm} m");
-    assert!((openings[19] - open).abs() < 1e-3, "{:?}", &openings[..20]);
-    let shut = openings.last().unwrap();
-    assert!(*shut < gb.shut_opening_m() + 1e-3, "{openings:?}");
-    let half = openings.iter().position(|o| *o < open / 2.0).unwrap();
-    // 42 mm of travel per pad at 0.1 m/s is 0.21 s (50 steps) to half closed.
     assert!(
-        (40..=60).contains(&(half - 20)),
-        "half closed after {} steps",
-        half - 20
+        c.worst_side < 1e-3,
+        "the sides parted by {} m",
+        c.worst_side
     );
+    assert!(
+        c.worst_arc < 1e-4,
+        "the pad left its arc by {} m",
+        c.worst_arc
+    );
+    assert!(c.worst_palm < 1e-4, "the palm strayed {} m", c.worst_palm);
+    c.assert_held_then_shut(40..=60);
 }
